@@ -1,1 +1,194 @@
-fn main(){}
+//! `lsbake`: bake a mesh into a `.lsb` asset; inspect or verify one.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use linespace::bake::{self, human_bytes, Params};
+use linespace::format::{self, Asset};
+use linespace::verify;
+
+/// Bake a triangle mesh (OBJ, PLY, PLY.GZ, glTF, GLB) into a line-space asset.
+#[derive(Parser)]
+#[command(version, args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    bake: BakeArgs,
+}
+
+#[derive(Args)]
+struct BakeArgs {
+    /// The mesh to bake.
+    #[arg(required = true)]
+    mesh: Option<PathBuf>,
+    /// Output file [default: the mesh's path with extension .lsb].
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Children per axis of each inner node (2..=16).
+    #[arg(short, default_value_t = Params::default().n)]
+    n: u32,
+    /// Levels of inner nodes (1..=8).
+    #[arg(short, long, default_value_t = Params::default().depth)]
+    depth: u32,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress display.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print an asset's header and sizes.
+    Info {
+        file: PathBuf,
+        /// Print as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check an asset completely: checksum, every line-space bit, every leaf.
+    Verify { file: PathBuf },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Info { file, json }) => info(&file, json),
+        Some(Command::Verify { file }) => verify_file(&file),
+        None => run_bake(cli.bake),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("lsbake: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn default_output(mesh: &Path) -> PathBuf {
+    let name = mesh.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let lower = name.to_ascii_lowercase();
+    let stem = [".ply.gz", ".obj", ".ply", ".gltf", ".glb"]
+        .iter()
+        .find(|e| lower.ends_with(*e))
+        .map(|e| &name[..name.len() - e.len()])
+        .unwrap_or(&name);
+    mesh.with_file_name(format!("{stem}.lsb"))
+}
+
+fn run_bake(a: BakeArgs) -> Result<()> {
+    let mesh_path = a.mesh.expect("clap requires the mesh");
+    let params = Params { n: a.n, depth: a.depth };
+    bake::check_params(params)?;
+    let out = a.output.unwrap_or_else(|| default_output(&mesh_path));
+    let bar = if a.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_style(indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}").expect("valid template"));
+        b.enable_steady_tick(std::time::Duration::from_millis(100));
+        b
+    };
+    bar.set_message(format!("reading {}", mesh_path.display()));
+    let t = Instant::now();
+    let source = std::fs::read(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?;
+    let source_hash = xxhash_rust::xxh3::xxh3_128(&source).to_le_bytes();
+    drop(source);
+    let mesh = linespace::mesh::load(&mesh_path)?;
+    let load_s = t.elapsed().as_secs_f64();
+    let (bytes, report) = bake::bake(&mesh, params, source_hash, &mut |phase| bar.set_message(phase.to_string()))
+        .with_context(|| format!("baking {}", mesh_path.display()))?;
+    format::write_atomic(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+    bar.finish_and_clear();
+    if a.json {
+        let v = serde_json::json!({
+            "mesh": mesh_path,
+            "output": out,
+            "load_seconds": load_s,
+            "report": report,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let r = &report;
+    println!("{} -> {}", mesh_path.display(), out.display());
+    println!(
+        "  triangles   {} ({} kept, {} degenerate and {} non-finite dropped)",
+        r.source_triangles, r.kept_triangles, r.dropped_degenerate, r.dropped_nonfinite
+    );
+    println!("  n, depth    {}, {}", r.params.n, r.params.depth);
+    for (l, (c, f)) in r.nodes_per_level.iter().zip(&r.filled_shaft_ratio).enumerate() {
+        println!("  level {l}     {c:>8} inner nodes, {:>5.1}% of shafts filled", f * 100.0);
+    }
+    println!("  leaves      {} ({} triangle references)", r.leaves, r.leaf_refs);
+    for (name, b) in &r.section_bytes {
+        println!("  {name:<12}{:>12}", human_bytes(*b));
+    }
+    println!("  file        {:>12}", human_bytes(r.file_bytes));
+    let s = &r.seconds;
+    println!(
+        "  seconds     load {load_s:.3}, prepare {:.3}, tree {:.3}, mask table {:.3}, line spaces {:.3}, serialise {:.3}; bake total {:.3}",
+        s.prepare, s.tree, s.mask_table, s.line_spaces, s.serialize, s.total
+    );
+    Ok(())
+}
+
+fn info(file: &Path, json: bool) -> Result<()> {
+    let t = Instant::now();
+    let asset = Asset::open(file)?;
+    let open_s = t.elapsed().as_secs_f64();
+    let h = asset.header;
+    let v = asset.view();
+    let levels: Vec<u32> = v.levels.iter().map(|l| l.count).collect();
+    let sections: Vec<(&str, u64)> = format::SECTION_NAMES.iter().copied().zip(h.sections.iter().map(|s| s.len)).collect();
+    if json {
+        let j = serde_json::json!({
+            "file": file,
+            "version": format!("{}.{}", h.version_major, h.version_minor),
+            "n": h.n, "depth": h.depth,
+            "root_min": h.root_min, "root_size": h.root_size,
+            "bounds_min": h.bounds_min, "bounds_max": h.bounds_max,
+            "frame_offset": h.frame_offset,
+            "source_hash": hex(&h.source_hash),
+            "triangles": h.triangle_count, "inner_nodes": h.inner_nodes,
+            "nodes_per_level": levels, "leaves": h.leaves, "leaf_refs": h.leaf_refs,
+            "sections": sections.iter().map(|(n, b)| serde_json::json!({"name": n, "bytes": b})).collect::<Vec<_>>(),
+            "file_bytes": asset.bytes().len(),
+            "open_seconds": open_s,
+        });
+        println!("{}", serde_json::to_string_pretty(&j)?);
+        return Ok(());
+    }
+    println!("{}: linespace asset, format {}.{}", file.display(), h.version_major, h.version_minor);
+    println!("  n, depth      {}, {}", h.n, h.depth);
+    println!("  root          min {:?}, size {}", h.root_min, h.root_size);
+    println!("  bounds        {:?} .. {:?}", h.bounds_min, h.bounds_max);
+    println!("  frame offset  {:?}", h.frame_offset);
+    println!("  source hash   {}", hex(&h.source_hash));
+    println!("  triangles     {}", h.triangle_count);
+    println!("  inner nodes   {} per level {levels:?}", h.inner_nodes);
+    println!("  leaves        {} ({} triangle references)", h.leaves, h.leaf_refs);
+    for (name, b) in sections {
+        println!("  {name:<14}{:>12}", human_bytes(b));
+    }
+    println!("  file          {:>12}", human_bytes(asset.bytes().len() as u64));
+    println!("  opened in     {:.3} ms", open_s * 1e3);
+    Ok(())
+}
+
+fn verify_file(file: &Path) -> Result<()> {
+    let asset = Asset::open(file)?;
+    let checks = verify::verify(&asset).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    println!("{}: ok ({checks})", file.display());
+    Ok(())
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}

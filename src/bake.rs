@@ -1,0 +1,350 @@
+//! Mesh → N-tree → line spaces → `.lsb` bytes, with a report of what it built.
+
+use std::time::Instant;
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::format::{self, occupancy_words, AssetData, Header, Section, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N};
+use crate::geom::triangle_is_valid;
+use crate::linespace::{shaft_count, shaft_words, MaskTable};
+use crate::mesh::TriMesh;
+use crate::ntree::{self, Grid};
+
+/// Subdivision parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Params {
+    /// Children per axis of every inner node (2..=16).
+    pub n: u32,
+    /// Levels of inner nodes (1..=8).
+    pub depth: u32,
+}
+
+impl Default for Params {
+    /// The setting of the thesis experiments.
+    fn default() -> Self {
+        Params { n: 6, depth: 3 }
+    }
+}
+
+/// Why a bake was refused.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BakeError {
+    #[error("{0}")]
+    BadParams(String),
+    #[error("the mesh has no usable triangle ({source_triangles} triangles, all degenerate or not finite)")]
+    NoTriangles { source_triangles: usize },
+    #[error("n = {n}, depth = {depth} needs about {} of memory, more than the {} available; lower n or depth",
+        human_bytes(*estimate), human_bytes(*available))]
+    TooMuchMemory { n: u32, depth: u32, estimate: u64, available: u64 },
+    #[error("serialising the asset failed: {0}")]
+    Serialize(String),
+}
+
+/// What a bake built, and how long each phase took.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub params: Params,
+    pub source_triangles: usize,
+    pub kept_triangles: usize,
+    pub dropped_degenerate: usize,
+    pub dropped_nonfinite: usize,
+    /// Inner nodes per level, root first.
+    pub nodes_per_level: Vec<u32>,
+    /// Fraction of shaft bits set, per level.
+    pub filled_shaft_ratio: Vec<f64>,
+    pub leaves: usize,
+    pub leaf_refs: usize,
+    /// Bytes per section (header's section table) and of the whole file.
+    pub section_bytes: Vec<(String, u64)>,
+    pub file_bytes: u64,
+    pub estimated_peak_bytes: u64,
+    pub seconds: Timings,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Timings {
+    pub prepare: f64,
+    pub tree: f64,
+    pub mask_table: f64,
+    pub line_spaces: f64,
+    pub serialize: f64,
+    pub total: f64,
+}
+
+pub fn check_params(p: Params) -> Result<(), BakeError> {
+    if !(MIN_N..=MAX_N).contains(&p.n) {
+        return Err(BakeError::BadParams(format!("n = {} must be in {MIN_N}..={MAX_N}", p.n)));
+    }
+    if !(1..=MAX_DEPTH).contains(&p.depth) {
+        return Err(BakeError::BadParams(format!("depth = {} must be in 1..={MAX_DEPTH}", p.depth)));
+    }
+    if (p.n as u64).pow(p.depth) > MAX_RESOLUTION {
+        return Err(BakeError::BadParams(format!(
+            "n^depth = {}^{} exceeds the leaf grid limit {MAX_RESOLUTION} per axis",
+            p.n, p.depth
+        )));
+    }
+    Ok(())
+}
+
+/// An upper-end estimate of the bake's peak memory, from triangle sizes alone:
+/// per level, each triangle overlaps about `(extent / cell + 2)²` cells.
+pub fn estimate_memory(mesh: &TriMesh, p: Params) -> u64 {
+    let tris = mesh.triangles.len() as u64;
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for v in &mesh.positions {
+        let v = Vec3::from(*v);
+        if v.is_finite() {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    let size = (hi - lo).max_element().max(f32::MIN_POSITIVE) as f64;
+    let mean_extent = {
+        let sum: f64 = mesh
+            .triangles
+            .iter()
+            .filter_map(|t| {
+                let v = t.map(|i| mesh.positions.get(i as usize).map(|p| Vec3::from(*p)));
+                let [Some(a), Some(b), Some(c)] = v else { return None };
+                let e = (a.max(b).max(c) - a.min(b).min(c)).max_element() as f64;
+                e.is_finite().then_some(e)
+            })
+            .sum();
+        sum / tris.max(1) as f64
+    };
+    let n = p.n as f64;
+    let mut bytes = MaskTable::bytes(p.n) as u64 + tris * 36 * 2;
+    let mut nodes = 1.0f64;
+    for level in 0..p.depth {
+        let cell = size / n.powi(level as i32 + 1);
+        let refs = tris as f64 * (mean_extent / cell + 2.0).powi(2);
+        // Node records, occupancy and line space of this level's nodes, plus the
+        // build's (key, triangle) entries and the next level's lists.
+        bytes += (nodes * (4.0 + occupancy_words(p.n) as f64 * 8.0 + shaft_words(p.n) as f64 * 4.0)) as u64;
+        bytes += (refs * (16.0 + 4.0)) as u64;
+        nodes = refs.min(n.powi(3 * (level as i32 + 1)));
+    }
+    bytes
+}
+
+/// Memory the system reports as available (Linux `MemAvailable`), if known.
+pub fn available_memory() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Bakes a mesh into `.lsb` bytes. `on_phase` hears the name of each phase as
+/// it starts (for progress display).
+pub fn bake(
+    mesh: &TriMesh,
+    p: Params,
+    source_hash: [u8; 16],
+    on_phase: &mut dyn FnMut(&str),
+) -> Result<(Vec<u8>, Report), BakeError> {
+    check_params(p)?;
+    let estimate = estimate_memory(mesh, p);
+    if let Some(available) = available_memory() {
+        if estimate > available {
+            return Err(BakeError::TooMuchMemory {
+                n: p.n,
+                depth: p.depth,
+                estimate,
+                available,
+            });
+        }
+    }
+    let t_all = Instant::now();
+    let mut seconds = Timings::default();
+    on_phase("preparing triangles");
+    let t = Instant::now();
+    let src = source_triangles(mesh);
+    let mut dropped_degenerate = 0;
+    let mut dropped_nonfinite = 0;
+    let mut kept = Vec::with_capacity(src.len());
+    for (i, tri) in src.iter().enumerate() {
+        match tri {
+            Some(v) if triangle_is_valid(*v) => kept.push(i as u32),
+            Some(v) if v.iter().all(|p| p.is_finite()) => dropped_degenerate += 1,
+            _ => dropped_nonfinite += 1,
+        }
+    }
+    if kept.is_empty() {
+        return Err(BakeError::NoTriangles {
+            source_triangles: src.len(),
+        });
+    }
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for &i in &kept {
+        for v in src[i as usize].unwrap_or_default() {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    let offset = frame_offset(lo, hi);
+    let triangles: Vec<[f32; 9]> = src
+        .par_iter()
+        .enumerate()
+        .map(|(i, t)| match t {
+            Some(v) if kept.binary_search(&(i as u32)).is_ok() => {
+                let mut out = [0.0; 9];
+                for k in 0..3 {
+                    let l = v[k] - offset;
+                    out[3 * k..3 * k + 3].copy_from_slice(&l.to_array());
+                }
+                out
+            }
+            _ => [0.0; 9],
+        })
+        .collect();
+    let (lo, hi) = (lo - offset, hi - offset);
+    let (root_min, root_size) = root_cube(lo, hi);
+    seconds.prepare = t.elapsed().as_secs_f64();
+
+    on_phase("building the N-tree");
+    let t = Instant::now();
+    let grid = Grid {
+        root_min,
+        root_size,
+        n: p.n,
+        depth: p.depth,
+    };
+    let tree = ntree::build(grid, &triangles, &kept, |_| {});
+    seconds.tree = t.elapsed().as_secs_f64();
+
+    on_phase("building the shaft mask table");
+    let t = Instant::now();
+    let table = MaskTable::build(p.n);
+    seconds.mask_table = t.elapsed().as_secs_f64();
+
+    on_phase("building line spaces");
+    let t = Instant::now();
+    let shafts = table.line_spaces(&tree.occupancy);
+    let ws = shaft_words(p.n);
+    let filled_shaft_ratio = tree
+        .levels
+        .iter()
+        .map(|lv| {
+            let words = &shafts[lv.first as usize * ws..(lv.first + lv.count) as usize * ws];
+            let set: u64 = words.par_iter().map(|w| w.count_ones() as u64).sum();
+            set as f64 / (lv.count as f64 * shaft_count(p.n) as f64)
+        })
+        .collect();
+    seconds.line_spaces = t.elapsed().as_secs_f64();
+
+    on_phase("writing");
+    let t = Instant::now();
+    let data = AssetData {
+        levels: tree.levels.clone(),
+        children: tree.children,
+        occupancy: tree.occupancy,
+        shafts,
+        leaf_offsets: tree.leaf_offsets,
+        leaf_tris: tree.leaf_tris,
+        triangles,
+    };
+    let mut header: Header = bytemuck::Zeroable::zeroed();
+    header.n = p.n;
+    header.depth = p.depth;
+    header.root_min = root_min.to_array();
+    header.root_size = root_size;
+    header.bounds_min = lo.to_array();
+    header.bounds_max = hi.to_array();
+    header.frame_offset = offset.as_dvec3().to_array();
+    header.source_hash = source_hash;
+    let bytes = format::write_bytes(header, &data).map_err(BakeError::Serialize)?;
+    seconds.serialize = t.elapsed().as_secs_f64();
+    seconds.total = t_all.elapsed().as_secs_f64();
+    let written: Header = bytemuck::pod_read_unaligned(&bytes[..format::HEADER_SIZE]);
+    let report = Report {
+        params: p,
+        source_triangles: src.len(),
+        kept_triangles: kept.len(),
+        dropped_degenerate,
+        dropped_nonfinite,
+        nodes_per_level: tree.levels.iter().map(|l| l.count).collect(),
+        filled_shaft_ratio,
+        leaves: data.leaf_offsets.len() - 1,
+        leaf_refs: data.leaf_tris.len(),
+        section_bytes: format::SECTION_NAMES
+            .iter()
+            .zip(written.sections)
+            .map(|(name, Section { len, .. })| (name.to_string(), len))
+            .collect(),
+        file_bytes: bytes.len() as u64,
+        estimated_peak_bytes: estimate,
+        seconds,
+    };
+    Ok((bytes, report))
+}
+
+/// Each source triangle's vertices, or `None` where an index is out of range.
+fn source_triangles(mesh: &TriMesh) -> Vec<Option<[Vec3; 3]>> {
+    mesh.triangles
+        .iter()
+        .map(|t| {
+            let v = t.map(|i| mesh.positions.get(i as usize).map(|p| Vec3::from(*p)));
+            match v {
+                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+/// A translation that brings a mesh far from the origin near it *exactly*:
+/// per axis, when all coordinates lie in `[q/2, 2q]` for `q` the one nearest
+/// zero, `v − q` is exact (Sterbenz), so the local triangles are the source
+/// triangles moved, not rounded. A mesh already near the origin is not moved.
+fn frame_offset(lo: Vec3, hi: Vec3) -> Vec3 {
+    Vec3::from(std::array::from_fn(|k| {
+        let (l, h) = (lo[k], hi[k]);
+        if l > 0.0 && h <= 2.0 * l {
+            l
+        } else if h < 0.0 && l >= 2.0 * h {
+            h
+        } else {
+            0.0
+        }
+    }))
+}
+
+/// The cubic root box: the bounds' centre, the longest extent plus a little,
+/// so that no triangle lies on the root's faces after rounding.
+fn root_cube(lo: Vec3, hi: Vec3) -> (Vec3, f32) {
+    let (lo, hi) = (lo.as_dvec3(), hi.as_dvec3());
+    let extent = (hi - lo).max_element();
+    let size = extent * (1.0 + 1.0 / 1024.0) + f64::from(f32::MIN_POSITIVE);
+    let center = (lo + hi) * 0.5;
+    // Rounding to f32 must not shrink the cube below the bounds.
+    let mut min = (center - DVec3::splat(size * 0.5)).as_vec3();
+    for k in 0..3 {
+        while min[k] as f64 > lo[k] {
+            min[k] = min[k].next_down();
+        }
+    }
+    let mut s = size as f32;
+    while (min.as_dvec3() + DVec3::splat(s as f64)).cmplt(hi).any() {
+        s = s.next_up();
+    }
+    (min, s)
+}
+
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1024.0 * 1024.0 * 1024.0 {
+        format!("{:.1} GiB", b / (1024.0 * 1024.0 * 1024.0))
+    } else if b >= 1024.0 * 1024.0 {
+        format!("{:.1} MiB", b / (1024.0 * 1024.0))
+    } else if b >= 1024.0 {
+        format!("{:.1} KiB", b / 1024.0)
+    } else {
+        format!("{b} B")
+    }
+}

@@ -1,0 +1,542 @@
+//! The `.lsb` file: a fixed 256-byte header followed by an rkyv archive of
+//! [`AssetData`]. `format-spec/lsb-v1.md` is the normative description.
+//!
+//! The records defined here are the only definition of the baked data: the baker
+//! fills them, the CPU tracer reads them in place from the mapped file, and a GPU
+//! can take the section byte ranges named in the header as storage buffers.
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use bytemuck::{Pod, Zeroable};
+use rkyv::{rancor, Archive, Deserialize, Serialize};
+
+use crate::linespace::shaft_words;
+
+#[cfg(not(target_endian = "little"))]
+compile_error!("linespace reads .lsb files in place and supports little-endian targets only");
+
+/// File magic: PNG-style, so text-mode transfers and truncation at the first
+/// bytes are caught.
+pub const MAGIC: [u8; 8] = *b"\x89LSB\r\n\x1a\n";
+pub const VERSION_MAJOR: u16 = 1;
+pub const VERSION_MINOR: u16 = 0;
+pub const BYTE_ORDER: u32 = 0x0A0B_0C0D;
+pub const HEADER_SIZE: usize = 256;
+/// Deepest tree a file may hold (the tracer's traversal stack is this deep).
+pub const MAX_DEPTH: u32 = 8;
+pub const MIN_N: u32 = 2;
+pub const MAX_N: u32 = 16;
+/// Largest leaf grid resolution per axis, `n^depth`.
+pub const MAX_RESOLUTION: u64 = 1 << 20;
+
+/// One contiguous array inside the file, in bytes from the start of the file.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Section {
+    pub offset: u64,
+    pub len: u64,
+}
+
+/// Names of the header's sections, in order.
+pub const SECTION_NAMES: [&str; 6] = [
+    "children",
+    "occupancy",
+    "shafts",
+    "leaf_offsets",
+    "leaf_tris",
+    "triangles",
+];
+
+/// The fixed header. All fields little-endian; see the spec for each one.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct Header {
+    pub magic: [u8; 8],
+    pub version_major: u16,
+    pub version_minor: u16,
+    pub byte_order: u32,
+    pub header_size: u32,
+    pub flags: u32,
+    pub n: u32,
+    pub depth: u32,
+    /// Root cube, local frame.
+    pub root_min: [f32; 3],
+    pub root_size: f32,
+    /// Bounds of the kept triangles, local frame.
+    pub bounds_min: [f32; 3],
+    pub bounds_max: [f32; 3],
+    /// Source-frame position of the local origin: `source = local + frame_offset`.
+    pub frame_offset: [f64; 3],
+    /// xxh3-128 of the source file's bytes (little-endian).
+    pub source_hash: [u8; 16],
+    /// Triangles in the source, dropped ones included.
+    pub triangle_count: u32,
+    pub inner_nodes: u32,
+    pub leaves: u32,
+    pub leaf_refs: u32,
+    pub archive_offset: u64,
+    pub archive_len: u64,
+    /// xxh3-64 of the archive bytes; checked by `verify`, not by `open`.
+    pub archive_hash: u64,
+    pub sections: [Section; 6],
+    /// xxh3-64 of header bytes 0..248.
+    pub header_hash: u64,
+}
+
+const _: () = assert!(std::mem::size_of::<Header>() == HEADER_SIZE);
+
+impl Header {
+    pub fn occupancy_words(&self) -> usize {
+        occupancy_words(self.n)
+    }
+    pub fn shaft_words(&self) -> usize {
+        shaft_words(self.n)
+    }
+    fn hash(&self) -> u64 {
+        xxhash_rust::xxh3::xxh3_64(&bytemuck::bytes_of(self)[..HEADER_SIZE - 8])
+    }
+}
+
+/// Occupancy words per inner node: one bit per child.
+pub const fn occupancy_words(n: u32) -> usize {
+    ((n * n * n) as usize).div_ceil(32)
+}
+
+/// 32 children of an inner node: `bits` has bit `c % 32` set when child `c` is
+/// filled; `rank` counts the filled children in the node's earlier words, so a
+/// filled child's index is `children[node] + rank + popcount(bits & ((1 << b) - 1))`.
+#[derive(Archive, Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct OccWord {
+    pub bits: u32,
+    pub rank: u32,
+}
+
+/// The inner nodes of one level: `first .. first + count` (breadth-first order).
+#[derive(Archive, Serialize, Deserialize, Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct LevelRange {
+    pub first: u32,
+    pub count: u32,
+}
+
+/// Everything baked for one mesh. Inner nodes are numbered breadth-first; node
+/// `i` owns `occupancy[i·W_o ..][..W_o]` and `shafts[i·W_s ..][..W_s]`.
+#[derive(Archive, Serialize, Deserialize, Debug, Clone, Default, PartialEq)]
+pub struct AssetData {
+    pub levels: Vec<LevelRange>,
+    /// Per inner node, the index of its first filled child: an inner node of the
+    /// next level, or a leaf for nodes of the last level.
+    pub children: Vec<u32>,
+    pub occupancy: Vec<OccWord>,
+    pub shafts: Vec<u32>,
+    /// Leaf `k` holds `leaf_tris[leaf_offsets[k] .. leaf_offsets[k + 1]]`.
+    pub leaf_offsets: Vec<u32>,
+    pub leaf_tris: Vec<u32>,
+    /// Per source triangle, its three vertices in the local frame; dropped
+    /// (degenerate or non-finite) triangles are zero and never referenced.
+    pub triangles: Vec<[f32; 9]>,
+}
+
+/// Why a file could not be opened.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FormatError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a linespace asset (bad magic number)")]
+    NotLinespace { path: PathBuf },
+    #[error("{path}: format version {major}.{minor} is not supported (this build reads {VERSION_MAJOR}.x)")]
+    UnsupportedVersion { path: PathBuf, major: u16, minor: u16 },
+    #[error("{path}: truncated: {what}")]
+    Truncated { path: PathBuf, what: String },
+    #[error("{path}: corrupt: {what}")]
+    Corrupt { path: PathBuf, what: String },
+}
+
+/// Bytes an asset lives in: a read-only map of its file, or memory.
+enum Backing {
+    Mapped(memmap2::Mmap),
+    Owned(rkyv::util::AlignedVec<16>),
+}
+
+impl Backing {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Backing::Mapped(m) => m,
+            Backing::Owned(v) => v,
+        }
+    }
+}
+
+/// An opened, validated asset.
+pub struct Asset {
+    backing: Backing,
+    pub header: Header,
+}
+
+/// Typed in-place views of an asset's arrays.
+#[derive(Clone, Copy)]
+pub struct AssetView<'a> {
+    pub header: &'a Header,
+    pub levels: &'a [LevelRange],
+    pub children: &'a [u32],
+    pub occupancy: &'a [OccWord],
+    pub shafts: &'a [u32],
+    pub leaf_offsets: &'a [u32],
+    pub leaf_tris: &'a [u32],
+    pub triangles: &'a [[f32; 9]],
+}
+
+/// Reinterprets an archived slice as its native record type.
+///
+/// # Safety
+/// `A` must be the rkyv-archived form of `T`: both `#[repr(C)]` with the same
+/// primitive fields in the same order (rkyv's little-endian primitives have the
+/// size, alignment and, on a little-endian target, the bits of the native ones),
+/// and every bit pattern must be a valid `T`.
+unsafe fn native<A, T>(s: &[A]) -> &[T] {
+    const {
+        assert!(std::mem::size_of::<A>() == std::mem::size_of::<T>());
+        assert!(std::mem::align_of::<A>() == std::mem::align_of::<T>());
+    }
+    // SAFETY: same size and alignment (asserted above) and layout (the caller).
+    unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<T>(), s.len()) }
+}
+
+impl Asset {
+    /// Maps and validates a file. Opening reads the header, rkyv's structural
+    /// check, and the index arrays (children, occupancy, leaf offsets and leaf
+    /// triangle lists); triangles and line-space bits are not touched.
+    pub fn open(path: &Path) -> Result<Asset, FormatError> {
+        let io = |source| FormatError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let file = File::open(path).map_err(io)?;
+        // SAFETY: the map is read-only. linespace itself never writes a file in
+        // place (writes go to a temporary file that is renamed over the old one),
+        // so the mapped inode does not change under us; a third party truncating
+        // or rewriting the file while it is mapped is outside what we can guard.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+        Self::validate(Backing::Mapped(map), path)
+    }
+
+    /// Validates an asset held in memory (as written by [`write_bytes`]).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Asset, FormatError> {
+        let mut v = rkyv::util::AlignedVec::<16>::with_capacity(bytes.len());
+        v.extend_from_slice(bytes);
+        Self::validate(Backing::Owned(v), Path::new("<memory>"))
+    }
+
+    fn validate(backing: Backing, path: &Path) -> Result<Asset, FormatError> {
+        let bytes = backing.bytes();
+        let truncated = |what: String| FormatError::Truncated {
+            path: path.to_owned(),
+            what,
+        };
+        let corrupt = |what: String| FormatError::Corrupt {
+            path: path.to_owned(),
+            what,
+        };
+        if bytes.len() < 8 || bytes[..8] != MAGIC {
+            return Err(FormatError::NotLinespace {
+                path: path.to_owned(),
+            });
+        }
+        if bytes.len() < HEADER_SIZE {
+            return Err(truncated(format!(
+                "{} bytes, the header alone is {HEADER_SIZE}",
+                bytes.len()
+            )));
+        }
+        let header: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_SIZE]);
+        if header.version_major != VERSION_MAJOR {
+            return Err(FormatError::UnsupportedVersion {
+                path: path.to_owned(),
+                major: header.version_major,
+                minor: header.version_minor,
+            });
+        }
+        if header.byte_order != BYTE_ORDER {
+            return Err(corrupt("byte-order marker is wrong".into()));
+        }
+        if header.header_hash != header.hash() {
+            return Err(corrupt("header checksum mismatch".into()));
+        }
+        check_params(&header).map_err(corrupt)?;
+        let (off, len) = (header.archive_offset, header.archive_len);
+        if off != HEADER_SIZE as u64 {
+            return Err(corrupt(format!("archive offset {off}, expected {HEADER_SIZE}")));
+        }
+        let end = off.checked_add(len).ok_or_else(|| corrupt("archive length overflows".into()))?;
+        if (bytes.len() as u64) < end {
+            return Err(truncated(format!(
+                "{} bytes, the header promises {end}",
+                bytes.len()
+            )));
+        }
+        if (bytes.len() as u64) > end {
+            return Err(corrupt(format!(
+                "{} bytes after the archive's end",
+                bytes.len() as u64 - end
+            )));
+        }
+        let asset = Asset { backing, header };
+        {
+            let archive = &asset.bytes()[off as usize..end as usize];
+            let data = rkyv::access::<ArchivedAssetData, rancor::Error>(archive)
+                .map_err(|e| corrupt(format!("archive: {e}")))?;
+            let view = asset.view_of(data);
+            let actual = view.section_ranges(asset.bytes().as_ptr());
+            for ((name, want), got) in SECTION_NAMES.iter().zip(header.sections).zip(actual) {
+                if want != got {
+                    return Err(corrupt(format!(
+                        "section {name}: header says {}+{}, archive has {}+{}",
+                        want.offset, want.len, got.offset, got.len
+                    )));
+                }
+            }
+            view.check_indices().map_err(corrupt)?;
+        }
+        Ok(asset)
+    }
+
+    fn view_of<'a>(&'a self, data: &'a ArchivedAssetData) -> AssetView<'a> {
+        // SAFETY: each archived record type is the derived archive of the native
+        // record named beside it (`u32` → `u32_le`, `[f32; 9]` → `[f32_le; 9]`,
+        // `OccWord`/`LevelRange` → their repr(C) archived twins of two `u32_le`),
+        // and every bit pattern is valid for these plain-number records.
+        unsafe {
+            AssetView {
+                header: &self.header,
+                levels: native(data.levels.as_slice()),
+                children: native(data.children.as_slice()),
+                occupancy: native(data.occupancy.as_slice()),
+                shafts: native(data.shafts.as_slice()),
+                leaf_offsets: native(data.leaf_offsets.as_slice()),
+                leaf_tris: native(data.leaf_tris.as_slice()),
+                triangles: native(data.triangles.as_slice()),
+            }
+        }
+    }
+
+    /// The asset's arrays, read in place.
+    pub fn view(&self) -> AssetView<'_> {
+        let b = self.bytes();
+        let archive = &b[HEADER_SIZE..];
+        // SAFETY: `archive` was validated by `rkyv::access` when this asset was
+        // constructed, and the bytes are immutable for the asset's lifetime.
+        let data = unsafe { rkyv::access_unchecked::<ArchivedAssetData>(archive) };
+        self.view_of(data)
+    }
+
+    /// The whole file's bytes.
+    pub fn bytes(&self) -> &[u8] {
+        self.backing.bytes()
+    }
+
+    /// Recomputes the archive checksum (reads every byte).
+    pub fn verify_checksum(&self) -> Result<(), String> {
+        let h = xxhash_rust::xxh3::xxh3_64(&self.bytes()[HEADER_SIZE..]);
+        if h == self.header.archive_hash {
+            Ok(())
+        } else {
+            Err(format!(
+                "archive checksum mismatch: header says {:016x}, contents hash to {h:016x}",
+                self.header.archive_hash
+            ))
+        }
+    }
+}
+
+fn check_params(h: &Header) -> Result<(), String> {
+    if h.header_size as usize != HEADER_SIZE {
+        return Err(format!("header size {}, expected {HEADER_SIZE}", h.header_size));
+    }
+    if !(MIN_N..=MAX_N).contains(&h.n) {
+        return Err(format!("n = {} outside {MIN_N}..={MAX_N}", h.n));
+    }
+    if !(1..=MAX_DEPTH).contains(&h.depth) {
+        return Err(format!("depth = {} outside 1..={MAX_DEPTH}", h.depth));
+    }
+    if (h.n as u64).checked_pow(h.depth).is_none_or(|r| r > MAX_RESOLUTION) {
+        return Err(format!("n^depth = {}^{} exceeds {MAX_RESOLUTION}", h.n, h.depth));
+    }
+    let finite = h.root_min.iter().chain(&h.bounds_min).chain(&h.bounds_max).all(|x| x.is_finite())
+        && h.frame_offset.iter().all(|x| x.is_finite());
+    if !finite || !(h.root_size.is_finite() && h.root_size > 0.0) {
+        return Err("root box or bounds are not finite".into());
+    }
+    if h.flags != 0 {
+        return Err(format!("unknown flags {:#x}", h.flags));
+    }
+    Ok(())
+}
+
+impl<'a> AssetView<'a> {
+    /// Byte ranges of the six section arrays, relative to `file_start`.
+    pub fn section_ranges(&self, file_start: *const u8) -> [Section; 6] {
+        fn sec<T>(s: &[T], start: *const u8) -> Section {
+            Section {
+                offset: (s.as_ptr() as usize - start as usize) as u64,
+                len: std::mem::size_of_val(s) as u64,
+            }
+        }
+        [
+            sec(self.children, file_start),
+            sec(self.occupancy, file_start),
+            sec(self.shafts, file_start),
+            sec(self.leaf_offsets, file_start),
+            sec(self.leaf_tris, file_start),
+            sec(self.triangles, file_start),
+        ]
+    }
+
+    /// Every index in range and every count consistent with the header, so the
+    /// tracer can index without further checks failing.
+    fn check_indices(&self) -> Result<(), String> {
+        let h = self.header;
+        let inner = self.children.len();
+        if inner != h.inner_nodes as usize {
+            return Err(format!("{inner} inner nodes, header says {}", h.inner_nodes));
+        }
+        if self.levels.len() != h.depth as usize {
+            return Err(format!("{} levels, depth is {}", self.levels.len(), h.depth));
+        }
+        let mut next = 0u64;
+        for (l, lv) in self.levels.iter().enumerate() {
+            if lv.first as u64 != next || (l == 0 && lv.count != 1) {
+                return Err(format!("level {l} range {}+{} is not contiguous", lv.first, lv.count));
+            }
+            next += lv.count as u64;
+        }
+        if next != inner as u64 {
+            return Err(format!("levels cover {next} nodes, there are {inner}"));
+        }
+        let wo = h.occupancy_words();
+        if self.occupancy.len() != inner * wo {
+            return Err(format!("occupancy has {} words, expected {}", self.occupancy.len(), inner * wo));
+        }
+        if self.shafts.len() != inner * h.shaft_words() {
+            return Err(format!("shafts have {} words, expected {}", self.shafts.len(), inner * h.shaft_words()));
+        }
+        let leaves = self.leaf_offsets.len().checked_sub(1).ok_or("leaf offsets are empty")?;
+        if leaves != h.leaves as usize {
+            return Err(format!("{leaves} leaves, header says {}", h.leaves));
+        }
+        let cells = (h.n * h.n * h.n) as usize;
+        let spare = (wo * 32 - cells) as u32;
+        let last_mask = if spare == 0 { u32::MAX } else { u32::MAX >> spare };
+        for (l, lv) in self.levels.iter().enumerate() {
+            // Children of this level: the next level's nodes, or the leaves.
+            let (mut expect, end) = match self.levels.get(l + 1) {
+                Some(nx) => (nx.first as u64, nx.first as u64 + nx.count as u64),
+                None => (0, leaves as u64),
+            };
+            for node in lv.first as usize..(lv.first + lv.count) as usize {
+                if self.children[node] as u64 != expect {
+                    return Err(format!("node {node}: first child {} expected {expect}", self.children[node]));
+                }
+                let words = &self.occupancy[node * wo..(node + 1) * wo];
+                let mut rank = 0u32;
+                for (w, word) in words.iter().enumerate() {
+                    if word.rank != rank {
+                        return Err(format!("node {node}: occupancy rank of word {w} is {}, expected {rank}", word.rank));
+                    }
+                    if w == wo - 1 && word.bits & !last_mask != 0 {
+                        return Err(format!("node {node}: occupancy bits beyond child {cells}"));
+                    }
+                    rank += word.bits.count_ones();
+                }
+                expect += rank as u64;
+            }
+            if expect != end {
+                return Err(format!("level {l}: children end at {expect}, expected {end}"));
+            }
+        }
+        let refs = self.leaf_tris.len();
+        if refs != h.leaf_refs as usize {
+            return Err(format!("{refs} leaf references, header says {}", h.leaf_refs));
+        }
+        if self.leaf_offsets[0] != 0 || *self.leaf_offsets.last().unwrap_or(&0) as usize != refs {
+            return Err("leaf offsets do not span the leaf triangle list".into());
+        }
+        if self.leaf_offsets.windows(2).any(|w| w[0] > w[1]) {
+            return Err("leaf offsets decrease".into());
+        }
+        let tris = self.triangles.len();
+        if tris != h.triangle_count as usize {
+            return Err(format!("{tris} triangles, header says {}", h.triangle_count));
+        }
+        // A branch-free maximum vectorises; the error path finds the culprit.
+        let max = self.leaf_tris.iter().fold(0u32, |m, &t| m.max(t));
+        if refs > 0 && max as usize >= tris {
+            let k = self.leaf_tris.iter().position(|&t| t as usize >= tris).unwrap_or(0);
+            return Err(format!("leaf triangle reference {k} is {}, there are {tris} triangles", self.leaf_tris[k]));
+        }
+        Ok(())
+    }
+}
+
+/// Serialises an asset: header and archive, checksums filled in.
+pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, String> {
+    let archive = rkyv::to_bytes::<rancor::Error>(data).map_err(|e| e.to_string())?;
+    header.magic = MAGIC;
+    header.version_major = VERSION_MAJOR;
+    header.version_minor = VERSION_MINOR;
+    header.byte_order = BYTE_ORDER;
+    header.header_size = HEADER_SIZE as u32;
+    header.archive_offset = HEADER_SIZE as u64;
+    header.archive_len = archive.len() as u64;
+    header.archive_hash = xxhash_rust::xxh3::xxh3_64(&archive);
+    header.triangle_count = data.triangles.len() as u32;
+    header.inner_nodes = data.children.len() as u32;
+    header.leaves = data.leaf_offsets.len().saturating_sub(1) as u32;
+    header.leaf_refs = data.leaf_tris.len() as u32;
+    // Section offsets from the archived arrays' positions.
+    // SAFETY: `archive` was produced by rkyv from `data` just now.
+    let archived = unsafe { rkyv::access_unchecked::<ArchivedAssetData>(&archive) };
+    let base = archive.as_ptr() as usize;
+    let sec = |p: *const u8, bytes: usize| Section {
+        offset: (p as usize - base + HEADER_SIZE) as u64,
+        len: bytes as u64,
+    };
+    header.sections = [
+        sec(archived.children.as_ptr().cast(), archived.children.len() * 4),
+        sec(archived.occupancy.as_ptr().cast(), archived.occupancy.len() * 8),
+        sec(archived.shafts.as_ptr().cast(), archived.shafts.len() * 4),
+        sec(archived.leaf_offsets.as_ptr().cast(), archived.leaf_offsets.len() * 4),
+        sec(archived.leaf_tris.as_ptr().cast(), archived.leaf_tris.len() * 4),
+        sec(archived.triangles.as_ptr().cast(), archived.triangles.len() * 36),
+    ];
+    header.header_hash = header.hash();
+    let mut out = Vec::with_capacity(HEADER_SIZE + archive.len());
+    out.extend_from_slice(bytemuck::bytes_of(&header));
+    out.extend_from_slice(&archive);
+    Ok(out)
+}
+
+/// Writes bytes atomically: a temporary file in the target's folder, synced,
+/// then renamed over the target, so an interrupted write never leaves a
+/// partial file under the target's name.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".lsb-")
+        .suffix(".tmp")
+        .tempfile_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
+}

@@ -1,0 +1,181 @@
+//! The N-tree: a cubic root cut into `n³` children per node, `depth` levels of
+//! inner nodes, leaves holding triangle lists. A child exists only when a
+//! triangle truly overlaps it (exact triangle/box test), so empty space costs
+//! nothing.
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use crate::format::{occupancy_words, LevelRange, OccWord};
+use crate::geom::tri_box_overlap;
+
+/// How much every cell is enlarged, as a fraction of the root size, when
+/// triangles are assigned to it. The tracer's cell and patch arithmetic in f32
+/// is off by a few ulps of the root size; a triangle within this distance of a
+/// cell is listed in it, so a ray that the tracer's rounding steps into a
+/// neighbouring cell still meets it (see the spec's "Robustness").
+pub const CELL_MARGIN: f64 = 1.0 / 65536.0;
+
+/// The tree's topology and leaf lists, in the file's record layout.
+#[derive(Debug, Default)]
+pub struct NTree {
+    pub n: u32,
+    pub depth: u32,
+    pub levels: Vec<LevelRange>,
+    pub children: Vec<u32>,
+    pub occupancy: Vec<OccWord>,
+    pub leaf_offsets: Vec<u32>,
+    pub leaf_tris: Vec<u32>,
+}
+
+/// Root cube and subdivision parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct Grid {
+    pub root_min: Vec3,
+    pub root_size: f32,
+    pub n: u32,
+    pub depth: u32,
+}
+
+impl Grid {
+    /// Edge length of a cell at `level` (level 0 = the root's children).
+    pub fn cell_size(&self, level: u32) -> f64 {
+        self.root_size as f64 / (self.n as f64).powi(level as i32 + 1)
+    }
+}
+
+/// Builds the tree over `tris` (vertices per triangle); `kept` lists the
+/// triangles to insert. `on_level` is called after each level is done.
+pub fn build(grid: Grid, tris: &[[f32; 9]], kept: &[u32], mut on_level: impl FnMut(u32)) -> NTree {
+    let n = grid.n;
+    let cells = (n * n * n) as usize;
+    let wo = occupancy_words(n);
+    let mut tree = NTree {
+        n,
+        depth: grid.depth,
+        ..Default::default()
+    };
+    // Current level's nodes: integer coordinates (in the level's node grid) and
+    // triangle lists (CSR).
+    let mut coords: Vec<[u32; 3]> = vec![[0, 0, 0]];
+    let mut offsets: Vec<usize> = vec![0, kept.len()];
+    let mut list: Vec<u32> = kept.to_vec();
+    let root_min = grid.root_min.as_dvec3();
+    for level in 0..grid.depth {
+        let first = tree.children.len() as u32;
+        tree.levels.push(LevelRange {
+            first,
+            count: coords.len() as u32,
+        });
+        let cs = grid.cell_size(level);
+        let margin = grid.root_size as f64 * CELL_MARGIN;
+        // (node, child) keys of every overlap, in node order then triangle order.
+        let entries: Vec<(u64, u32)> = (0..coords.len())
+            .into_par_iter()
+            .flat_map_iter(|node| {
+                let base = coords[node].map(|c| c * n);
+                list[offsets[node]..offsets[node + 1]]
+                    .iter()
+                    .flat_map(move |&t| {
+                        overlaps(root_min, cs, margin, n, base, &tris[t as usize])
+                            .map(move |child| ((node * cells + child) as u64, t))
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let mut entries = entries;
+        entries.par_sort_unstable();
+        // Walk runs of equal keys: each is a filled child and its triangles.
+        let last = level + 1 == grid.depth;
+        let mut next_coords = Vec::new();
+        let mut next_offsets = vec![0usize];
+        let mut next_list = Vec::with_capacity(entries.len());
+        let mut occ = vec![OccWord::default(); coords.len() * wo];
+        let mut filled = vec![0u32; coords.len()];
+        let mut i = 0;
+        while i < entries.len() {
+            let key = entries[i].0;
+            let (node, child) = ((key / cells as u64) as usize, (key % cells as u64) as usize);
+            while i < entries.len() && entries[i].0 == key {
+                next_list.push(entries[i].1);
+                i += 1;
+            }
+            next_offsets.push(next_list.len());
+            occ[node * wo + child / 32].bits |= 1 << (child % 32);
+            filled[node] += 1;
+            let c = coords[node];
+            let nn = n as usize;
+            next_coords.push([
+                c[0] * n + (child % nn) as u32,
+                c[1] * n + ((child / nn) % nn) as u32,
+                c[2] * n + (child / (nn * nn)) as u32,
+            ]);
+        }
+        // First-child indices and ranks.
+        let mut child_base = if last { 0 } else { first + coords.len() as u32 };
+        for node in 0..coords.len() {
+            tree.children.push(child_base);
+            child_base += filled[node];
+            let mut rank = 0;
+            for w in &mut occ[node * wo..(node + 1) * wo] {
+                w.rank = rank;
+                rank += w.bits.count_ones();
+            }
+        }
+        tree.occupancy.extend_from_slice(&occ);
+        if last {
+            tree.leaf_offsets = next_offsets.iter().map(|&o| o as u32).collect();
+            tree.leaf_tris = next_list;
+        } else {
+            coords = next_coords;
+            offsets = next_offsets;
+            list = next_list;
+        }
+        on_level(level);
+    }
+    tree
+}
+
+/// The children of the node at `base` (child-grid coordinates of its first
+/// child) that a triangle overlaps.
+fn overlaps(
+    root_min: DVec3,
+    cs: f64,
+    margin: f64,
+    n: u32,
+    base: [u32; 3],
+    tri: &[f32; 9],
+) -> impl Iterator<Item = usize> {
+    let v: [DVec3; 3] = std::array::from_fn(|k| {
+        DVec3::new(tri[3 * k] as f64, tri[3 * k + 1] as f64, tri[3 * k + 2] as f64)
+    });
+    let lo = v[0].min(v[1]).min(v[2]);
+    let hi = v[0].max(v[1]).max(v[2]);
+    // Candidate child range from the triangle's bounds, clamped to the node.
+    let range = |k: usize| {
+        let a = ((lo[k] - margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
+        let b = ((hi[k] + margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
+        (a.max(0) as u32, b.min(n as i64 - 1))
+    };
+    let (x0, x1) = range(0);
+    let (y0, y1) = range(1);
+    let (z0, z1) = range(2);
+    let half = DVec3::splat(cs * 0.5 + margin);
+    let mut out = Vec::new();
+    for z in z0 as i64..=z1 {
+        for y in y0 as i64..=y1 {
+            for x in x0 as i64..=x1 {
+                let g = DVec3::new(
+                    (base[0] as i64 + x) as f64,
+                    (base[1] as i64 + y) as f64,
+                    (base[2] as i64 + z) as f64,
+                );
+                let center = root_min + (g + 0.5) * cs;
+                if tri_box_overlap(center, half, v) {
+                    out.push(x as usize + n as usize * (y as usize + n as usize * z as usize));
+                }
+            }
+        }
+    }
+    out.into_iter()
+}

@@ -1,0 +1,420 @@
+//! The reference per-ray kernels: exact closest hit and any hit through the
+//! N-tree and its line spaces, and brute force over all triangles.
+//!
+//! One hierarchical 3D-DDA walks the tree front to back. A cell's boundary
+//! crossings are `t = base + j·scale` per axis, so a child's frame is derived
+//! from its parent's in three multiply-adds, and the chord of the line through
+//! a child (entry face, exit face and the two points) falls out of the parent's
+//! DDA state. Before a filled inner child is entered its line space is asked
+//! whether the shaft holding that chord contains any geometry; an empty shaft
+//! proves the ray misses everything in the child.
+//!
+//! Robustness: directions are scaled by a power of two (exact) and components
+//! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
+//! no reciprocal is infinite and no `0·∞` arises; triangle tests always use the
+//! caller's ray. Origins farther than a few root sizes away are moved (for
+//! stepping only) to the root's entry point, computed in double precision, so
+//! stepping error stays a few ulps of the root size. That error is covered by
+//! the baker's cell margin (`ntree::CELL_MARGIN`), patch lookups closer than
+//! [`LOOKUP_ERROR`] to a patch border are answered "filled", and every `t`
+//! bound used to prune or stop is widened by a relative slack.
+
+use glam::Vec3;
+
+use crate::format::{AssetView, MAX_DEPTH};
+use crate::geom::{Prepared, RayError};
+use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
+
+/// Bound on the tracer's position error, as a fraction of the root size.
+pub const LOOKUP_ERROR: f32 = 1.0 / 262_144.0;
+
+/// Relative slack on `t` comparisons that prune cells or stop the walk.
+const T_SLACK: f32 = 1.0 / 262_144.0;
+
+/// A ray in an asset's local frame. `tmin >= 0`, `tmax >= tmin` (may be ∞).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ray {
+    pub origin: Vec3,
+    pub dir: Vec3,
+    pub tmin: f32,
+    pub tmax: f32,
+}
+
+impl Ray {
+    pub fn new(origin: Vec3, dir: Vec3) -> Ray {
+        Ray {
+            origin,
+            dir,
+            tmin: 0.0,
+            tmax: f32::INFINITY,
+        }
+    }
+}
+
+/// A hit: distance along the ray (in units of the ray's direction), the
+/// triangle's index in the source mesh, and barycentrics of vertices 1 and 2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    pub t: f32,
+    pub prim: u32,
+    pub u: f32,
+    pub v: f32,
+}
+
+/// Which acceleration answers a query.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Accel {
+    /// N-tree with line-space lookups (the default).
+    #[default]
+    LineSpace,
+    /// The same N-tree walk without line-space lookups.
+    Tree,
+    /// Every triangle, no structure: the reference.
+    Brute,
+}
+
+/// Per-ray setup shared by every query kind.
+struct Setup {
+    pr: Prepared,
+    tmin: f32,
+    tmax: f32,
+}
+
+fn setup(ray: &Ray) -> Result<Setup, RayError> {
+    if !(ray.tmin.is_finite() && ray.tmin >= 0.0) || ray.tmax.is_nan() || ray.tmax < ray.tmin {
+        return Err(RayError::BadInterval);
+    }
+    let pr = Prepared::new(ray.origin, ray.dir)?;
+    Ok(Setup {
+        tmin: pr.to_internal_t(ray.tmin),
+        tmax: pr.to_internal_t(ray.tmax),
+        pr,
+    })
+}
+
+/// A tracer over one asset.
+#[derive(Clone, Copy)]
+pub struct Tracer<'a> {
+    view: AssetView<'a>,
+    n: u32,
+    depth: usize,
+    wo: usize,
+    ws: usize,
+    root_min: Vec3,
+    root_size: f32,
+    accel: Accel,
+}
+
+/// One level of the walk: the node, its DDA state and the ray interval left.
+#[derive(Clone, Copy, Default)]
+struct Frame {
+    node: u32,
+    /// `t` at the node's low boundary per axis.
+    base: [f32; 3],
+    idx: [i32; 3],
+    t_cur: f32,
+    t_end: f32,
+}
+
+/// Per-ray stepping constants.
+struct Walk {
+    pos: [bool; 3],
+    step: [i32; 3],
+    /// Per level, per axis: `t` per cell, and its reciprocal.
+    scale: [[f32; 3]; MAX_DEPTH as usize],
+    inv_scale: [[f32; 3]; MAX_DEPTH as usize],
+    /// Per level: lookup margin in patch units.
+    margin: [f32; MAX_DEPTH as usize],
+    slack: f32,
+}
+
+impl<'a> Tracer<'a> {
+    pub fn new(view: AssetView<'a>, accel: Accel) -> Tracer<'a> {
+        let h = view.header;
+        Tracer {
+            view,
+            n: h.n,
+            depth: h.depth as usize,
+            wo: h.occupancy_words(),
+            ws: h.shaft_words(),
+            root_min: Vec3::from(h.root_min),
+            root_size: h.root_size,
+            accel,
+        }
+    }
+
+    pub fn closest_hit(&self, ray: &Ray) -> Result<Option<Hit>, RayError> {
+        let s = setup(ray)?;
+        let best = match self.accel {
+            Accel::Brute => self.brute::<false>(&s),
+            _ => self.walk::<false>(&s),
+        };
+        Ok(best.map(|(t, prim, u, v)| Hit {
+            t: s.pr.to_user_t(t),
+            prim,
+            u,
+            v,
+        }))
+    }
+
+    pub fn any_hit(&self, ray: &Ray) -> Result<bool, RayError> {
+        let s = setup(ray)?;
+        Ok(match self.accel {
+            Accel::Brute => self.brute::<true>(&s),
+            _ => self.walk::<true>(&s),
+        }
+        .is_some())
+    }
+
+    fn brute<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
+        let mut best: Option<(f32, u32, f32, f32)> = None;
+        let mut tmax = s.tmax;
+        for (i, tri) in self.view.triangles.iter().enumerate() {
+            if let Some((t, u, v)) = s.pr.intersect(tri, s.tmin, tmax) {
+                if ANY {
+                    return Some((t, i as u32, u, v));
+                }
+                if best.is_none_or(|b| t < b.0) {
+                    best = Some((t, i as u32, u, v));
+                    tmax = t;
+                }
+            }
+        }
+        best
+    }
+
+    /// Tests a leaf's triangles, keeping the closest hit (ties: lowest index).
+    #[inline(always)]
+    fn leaf<const ANY: bool>(&self, leaf: usize, s: &Setup, best: &mut Option<(f32, u32, f32, f32)>) -> bool {
+        let v = &self.view;
+        let (a, b) = (v.leaf_offsets[leaf] as usize, v.leaf_offsets[leaf + 1] as usize);
+        for &prim in &v.leaf_tris[a..b] {
+            let tmax = best.map_or(s.tmax, |b| b.0);
+            if let Some((t, u, w)) = s.pr.intersect(&v.triangles[prim as usize], s.tmin, tmax) {
+                if ANY {
+                    *best = Some((t, prim, u, w));
+                    return true;
+                }
+                if best.is_none_or(|b| t < b.0 || (t == b.0 && prim < b.1)) {
+                    *best = Some((t, prim, u, w));
+                }
+            }
+        }
+        false
+    }
+
+    /// Whether the line space of `node` may hold geometry on the chord that
+    /// enters at `t_near` through a face of axis `a_in` and leaves at `t_far`
+    /// through a face of axis `a_out` (`base`: the node's boundary `t`s).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn shaft_filled(
+        &self,
+        w: &Walk,
+        level: usize,
+        node: u32,
+        base: &[f32; 3],
+        t_near: f32,
+        a_in: usize,
+        t_far: f32,
+        a_out: usize,
+    ) -> bool {
+        let n = self.n;
+        let coords = |t: f32| -> [f32; 3] {
+            std::array::from_fn(|k| (t - base[k]) * w.inv_scale[level][k])
+        };
+        let m = w.margin[level];
+        let Some(pa) = patch_of(n, a_in, coords(t_near), m) else {
+            return true;
+        };
+        let Some(pb) = patch_of(n, a_out, coords(t_far), m) else {
+            return true;
+        };
+        // Moving towards +axis, a ray enters through the low face and leaves
+        // through the high one.
+        let fa = 2 * a_in + (!w.pos[a_in]) as usize;
+        let fb = 2 * a_out + w.pos[a_out] as usize;
+        if fa == fb {
+            return true;
+        }
+        let s = shaft_index(n, fa, pa, fb, pb);
+        bit(&self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws], s)
+    }
+
+    fn walk<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
+        let n = self.n;
+        let nf = n as f32;
+        let use_ls = self.accel == Accel::LineSpace;
+        let mut dir = s.pr.dir;
+        for k in 0..3 {
+            if dir[k].abs() < TINY {
+                dir[k] = TINY.copysign(dir[k]);
+            }
+        }
+        let inv = dir.recip();
+        let pos = [dir.x > 0.0, dir.y > 0.0, dir.z > 0.0];
+        // Root chord with the caller's origin; far origins are rebased.
+        let root_min = self.root_min;
+        let cell0 = self.root_size / nf;
+        let chord = |o: Vec3| {
+            let lo = (root_min - o) * inv;
+            let hi = (root_min + Vec3::splat(self.root_size) - o) * inv;
+            (lo.min(hi), lo.max(hi))
+        };
+        // Stepping-ray t = caller's t - t_shift.
+        let mut origin = s.pr.origin;
+        let mut t_shift = 0.0f32;
+        let (near, far) = chord(origin);
+        let (t_near0, t_far0) = (near.max_element(), far.min_element());
+        if !(t_near0 <= t_far0) {
+            return None;
+        }
+        let center = root_min + Vec3::splat(self.root_size * 0.5);
+        if (origin - center).abs().max_element() > 4.0 * self.root_size && t_near0 > 0.0 {
+            let o = s.pr.origin.as_dvec3() + s.pr.dir.as_dvec3() * t_near0 as f64;
+            origin = o.as_vec3();
+            t_shift = t_near0;
+        }
+        let mut w = Walk {
+            pos,
+            step: pos.map(|p| if p { 1 } else { -1 }),
+            scale: [[0.0; 3]; MAX_DEPTH as usize],
+            inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
+            margin: [0.0; MAX_DEPTH as usize],
+            slack: 0.0,
+        };
+        let mut cell = cell0;
+        for l in 0..self.depth {
+            for k in 0..3 {
+                w.scale[l][k] = cell * inv[k];
+                w.inv_scale[l][k] = dir[k] / cell;
+            }
+            w.margin[l] = PATCH_SHRINK as f32 + LOOKUP_ERROR * self.root_size / cell;
+            cell /= nf;
+        }
+        // Root frame.
+        let base0: [f32; 3] = ((root_min - origin) * inv).into();
+        let lo = |k: usize, b: &[f32; 3], sc: f32| if w.pos[k] { b[k] } else { b[k] + nf * sc };
+        let hi = |k: usize, b: &[f32; 3], sc: f32| if w.pos[k] { b[k] + nf * sc } else { b[k] };
+        let (mut t_near, mut a_in) = (f32::NEG_INFINITY, 0);
+        let (mut t_far, mut a_out) = (f32::INFINITY, 0);
+        for k in 0..3 {
+            let (l, h) = (lo(k, &base0, w.scale[0][k]), hi(k, &base0, w.scale[0][k]));
+            if l > t_near {
+                (t_near, a_in) = (l, k);
+            }
+            if h < t_far {
+                (t_far, a_out) = (h, k);
+            }
+        }
+        w.slack = (t_shift.abs() + t_far.abs().max(t_near.abs())) * T_SLACK;
+        let tmin = s.tmin - t_shift;
+        let tmax = s.tmax - t_shift;
+        let t_start = t_near.max(tmin - w.slack);
+        let t_end = t_far.min(tmax + w.slack);
+        if !(t_start <= t_end) {
+            return None;
+        }
+        if use_ls && !self.shaft_filled(&w, 0, 0, &base0, t_near, a_in, t_far, a_out) {
+            return None;
+        }
+        let mut stack = [Frame::default(); MAX_DEPTH as usize];
+        stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
+        let mut sp = 0usize;
+        let mut best: Option<(f32, u32, f32, f32)> = None;
+        let mut best_t = f32::INFINITY; // in stepping units
+        let nn = n as i32;
+        loop {
+            let f = &mut stack[sp];
+            if best_t + w.slack < f.t_cur {
+                return best;
+            }
+            let sc = &w.scale[sp];
+            let tn: [f32; 3] = std::array::from_fn(|k| {
+                f.base[k] + (f.idx[k] + w.pos[k] as i32) as f32 * sc[k]
+            });
+            let axis = if tn[0] < tn[1] {
+                if tn[0] < tn[2] { 0 } else { 2 }
+            } else if tn[1] < tn[2] {
+                1
+            } else {
+                2
+            };
+            let t_exit = tn[axis];
+            let idx = f.idx;
+            let t_in = f.t_cur;
+            let node = f.node;
+            let base = f.base;
+            let f_end = f.t_end;
+            f.idx[axis] += w.step[axis];
+            f.t_cur = t_exit;
+            let exhausted = f.idx[axis] < 0 || f.idx[axis] >= nn || t_exit > f.t_end;
+            // Visit the current cell.
+            let lin = (idx[0] + nn * (idx[1] + nn * idx[2])) as usize;
+            let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
+            let b = 1u32 << (lin & 31);
+            let mut pushed = false;
+            if word.bits & b != 0 {
+                let child = self.view.children[node as usize]
+                    + word.rank
+                    + (word.bits & (b - 1)).count_ones();
+                if sp + 1 == self.depth {
+                    if self.leaf::<ANY>(child as usize, s, &mut best) {
+                        return best;
+                    }
+                    if let Some(b) = best {
+                        best_t = b.0 - t_shift;
+                    }
+                } else {
+                    // The child's chord: it enters where the last per-axis entry
+                    // boundary lies and leaves at this cell's exit.
+                    let cbase: [f32; 3] = std::array::from_fn(|k| base[k] + idx[k] as f32 * sc[k]);
+                    let (mut c_near, mut c_in) = (f32::NEG_INFINITY, 0);
+                    for k in 0..3 {
+                        let e = base[k] + (idx[k] + !w.pos[k] as i32) as f32 * sc[k];
+                        if e > c_near {
+                            (c_near, c_in) = (e, k);
+                        }
+                    }
+                    if !use_ls || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis) {
+                        sp += 1;
+                        stack[sp] = self.frame(&w, sp, child, cbase, t_in, t_exit.min(f_end));
+                        pushed = true;
+                    }
+                }
+            }
+            if !pushed && exhausted {
+                // Pop to the nearest ancestor with cells left.
+                loop {
+                    if sp == 0 {
+                        return best;
+                    }
+                    sp -= 1;
+                    let f = &stack[sp];
+                    if f.idx.iter().all(|&i| i >= 0 && i < nn) && f.t_cur <= f.t_end {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A node's frame with its entry cell at `t_start`.
+    fn frame(&self, w: &Walk, level: usize, node: u32, base: [f32; 3], t_start: f32, t_end: f32) -> Frame {
+        let last = self.n as i32 - 1;
+        let idx = std::array::from_fn(|k| {
+            let u = (t_start - base[k]) * w.inv_scale[level][k];
+            (u.floor() as i32).clamp(0, last)
+        });
+        Frame {
+            node,
+            base,
+            idx,
+            t_cur: t_start,
+            t_end,
+        }
+    }
+}
+
+/// Smallest direction component used for stepping (relative to the largest, 1..2).
+const TINY: f32 = 7.888_609e-31; // 2^-100
