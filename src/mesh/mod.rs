@@ -7,6 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
+mod obj;
+
 /// An indexed triangle mesh in source order.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TriMesh {
@@ -35,8 +37,69 @@ pub enum MeshError {
     UnsupportedFormat { path: PathBuf },
 }
 
-/// Loads a mesh, choosing the loader by file extension.
+impl MeshError {
+    fn io(path: &Path, source: std::io::Error) -> Self {
+        MeshError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    fn parse(path: &Path, line: Option<usize>, message: impl Into<String>) -> Self {
+        MeshError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message: message.into(),
+        }
+    }
+}
+
+/// Loads a mesh, choosing the loader by file extension (case-insensitive).
 pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
-    let _ = path;
-    todo!("mesh loaders")
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if name.ends_with(".obj") {
+        obj::load(path)
+    } else {
+        Err(MeshError::UnsupportedFormat {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// Opens `path` for buffered streaming reads.
+fn open(path: &Path) -> Result<std::io::BufReader<std::fs::File>, MeshError> {
+    let file = std::fs::File::open(path).map_err(|e| MeshError::io(path, e))?;
+    Ok(std::io::BufReader::with_capacity(1 << 16, file))
+}
+
+/// Appends the fan (0,1,2),(0,2,3),... of a polygon given by its vertex indices.
+fn fan(polygon: &[u32], out: &mut Vec<[u32; 3]>) {
+    if let Some((&first, rest)) = polygon.split_first() {
+        out.extend(rest.windows(2).map(|w| [first, w[0], w[1]]));
+    }
+}
+
+/// Splits off the next whitespace-separated token of `line` starting at `*pos`.
+fn next_token<'a>(line: &'a [u8], pos: &mut usize) -> Option<&'a [u8]> {
+    let start = *pos + line[*pos..].iter().position(|b| !b.is_ascii_whitespace())?;
+    let len = line[start..]
+        .iter()
+        .position(|b| b.is_ascii_whitespace())
+        .unwrap_or(line.len() - start);
+    *pos = start + len;
+    Some(&line[start..start + len])
+}
+
+/// Parses an ASCII number token without allocating.
+fn parse_num<T: std::str::FromStr>(token: &[u8]) -> Option<T> {
+    std::str::from_utf8(token).ok()?.parse().ok()
+}
+
+/// Shows a token in an error message, lossily and briefly.
+fn show(token: &[u8]) -> String {
+    let text = String::from_utf8_lossy(&token[..token.len().min(40)]);
+    format!("{text:?}")
 }
