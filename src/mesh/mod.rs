@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 mod obj;
+mod ply;
 
 /// An indexed triangle mesh in source order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -62,6 +63,10 @@ pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
         .unwrap_or_default();
     if name.ends_with(".obj") {
         obj::load(path)
+    } else if name.ends_with(".ply") {
+        ply::load(path, false)
+    } else if name.ends_with(".ply.gz") {
+        ply::load(path, true)
     } else {
         Err(MeshError::UnsupportedFormat {
             path: path.to_path_buf(),
