@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
+mod gltf;
 mod obj;
 mod ply;
 
@@ -67,6 +68,8 @@ pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
         ply::load(path, false)
     } else if name.ends_with(".ply.gz") {
         ply::load(path, true)
+    } else if name.ends_with(".gltf") || name.ends_with(".glb") {
+        gltf::load(path)
     } else {
         Err(MeshError::UnsupportedFormat {
             path: path.to_path_buf(),

@@ -1,0 +1,189 @@
+//! glTF 2.0 (`.gltf` with external or embedded buffers, and `.glb`).
+//!
+//! The default scene (else scene 0; else every mesh at identity) is flattened:
+//! each primitive instance gets its own copy of the positions, transformed by the
+//! node's world matrix, so triangle counts are instanced counts. Images are never
+//! decoded, since only geometry is needed.
+
+use std::path::Path;
+
+use ::gltf::accessor::{DataType, Dimensions};
+use ::gltf::mesh::{Mode, Semantic};
+use ::gltf::{buffer, Document, Gltf, Mesh, Node, Primitive};
+use glam::{DMat4, DVec3};
+
+use super::{MeshError, TriMesh};
+
+pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
+    // Read the file here so that every error from the gltf crate is about content.
+    let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
+    let invalid = |e: ::gltf::Error| MeshError::parse(path, None, format!("invalid glTF: {e}"));
+    let Gltf { document, blob } = Gltf::from_slice_without_validation(&bytes).map_err(invalid)?;
+    // gltf-json's validation indexes POSITION accessors unchecked (a panic on bad
+    // input), so attribute accessor indices are checked before validating.
+    let json = document.into_json();
+    let accessor_count = json.accessors.len();
+    let bad_attribute = json
+        .meshes
+        .iter()
+        .flat_map(|m| &m.primitives)
+        .flat_map(|p| p.attributes.values())
+        .find(|a| a.value() >= accessor_count);
+    if let Some(bad) = bad_attribute {
+        return Err(MeshError::parse(
+            path,
+            None,
+            format!("invalid glTF: attribute accessor {bad} does not exist"),
+        ));
+    }
+    let document = Document::from_json(json).map_err(invalid)?;
+    let base = path.parent().unwrap_or(Path::new(""));
+    let buffers = ::gltf::import_buffers(&document, Some(base), blob)
+        .map_err(|e| MeshError::parse(path, None, format!("loading buffers: {e}")))?;
+    let mut flattener = Flattener {
+        path,
+        buffers: &buffers,
+        node_count: document.nodes().len(),
+        mesh: TriMesh::default(),
+    };
+    flattener.document(&document)?;
+    Ok(flattener.mesh)
+}
+
+struct Flattener<'a> {
+    path: &'a Path,
+    buffers: &'a [buffer::Data],
+    node_count: usize,
+    mesh: TriMesh,
+}
+
+impl Flattener<'_> {
+    fn err(&self, message: String) -> MeshError {
+        MeshError::parse(self.path, None, message)
+    }
+
+    fn document(&mut self, document: &Document) -> Result<(), MeshError> {
+        match document
+            .default_scene()
+            .or_else(|| document.scenes().next())
+        {
+            Some(scene) => scene
+                .nodes()
+                .try_for_each(|node| self.node(&node, &DMat4::IDENTITY, 0)),
+            None => document
+                .meshes()
+                .try_for_each(|mesh| self.mesh(&mesh, &DMat4::IDENTITY)),
+        }
+    }
+
+    fn node(&mut self, node: &Node, parent: &DMat4, depth: usize) -> Result<(), MeshError> {
+        // A path longer than the node count can only come from a cycle.
+        if depth > self.node_count {
+            return Err(self.err("node hierarchy contains a cycle".into()));
+        }
+        let local = node.transform().matrix().map(|col| col.map(f64::from));
+        let world = *parent * DMat4::from_cols_array_2d(&local);
+        if let Some(mesh) = node.mesh() {
+            self.mesh(&mesh, &world)?;
+        }
+        node.children()
+            .try_for_each(|child| self.node(&child, &world, depth + 1))
+    }
+
+    fn mesh(&mut self, mesh: &Mesh, world: &DMat4) -> Result<(), MeshError> {
+        mesh.primitives()
+            .try_for_each(|p| self.primitive(mesh.index(), &p, world))
+    }
+
+    fn primitive(
+        &mut self,
+        mesh: usize,
+        primitive: &Primitive,
+        world: &DMat4,
+    ) -> Result<(), MeshError> {
+        let mode = primitive.mode();
+        if !matches!(
+            mode,
+            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+        ) {
+            return Ok(());
+        }
+        let what = format!("mesh {mesh} primitive {}", primitive.index());
+        let buffers = self.buffers;
+        let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+        let position = primitive
+            .get(&Semantic::Positions)
+            .ok_or_else(|| self.err(format!("{what}: no POSITION attribute")))?;
+        // The gltf crate's readers hit `unreachable!` on other types, and its
+        // validation does not rule them out, so they are rejected here.
+        if (position.data_type(), position.dimensions()) != (DataType::F32, Dimensions::Vec3) {
+            return Err(self.err(format!("{what}: POSITION is not float VEC3")));
+        }
+        if let Some(indices) = primitive.indices() {
+            if !matches!(
+                indices.data_type(),
+                DataType::U8 | DataType::U16 | DataType::U32
+            ) || indices.dimensions() != Dimensions::Scalar
+            {
+                return Err(self.err(format!("{what}: indices are not unsigned scalars")));
+            }
+        }
+        let count = position.count();
+        let positions = reader
+            .read_positions()
+            .ok_or_else(|| self.err(format!("{what}: POSITION data missing")))?;
+        let base = self.mesh.positions.len();
+        if base + count > u32::MAX as usize {
+            return Err(self.err("more than 2^32 vertices".into()));
+        }
+        self.mesh.positions.extend(positions.map(|p| {
+            let p = world.transform_point3(DVec3::from(p.map(f64::from)));
+            p.as_vec3().to_array()
+        }));
+        if self.mesh.positions.len() - base != count {
+            return Err(self.err(format!("{what}: POSITION data shorter than its count")));
+        }
+        let indices: Vec<u32> = match (primitive.indices(), reader.read_indices()) {
+            (Some(accessor), Some(read)) => {
+                let indices: Vec<u32> = read.into_u32().collect();
+                if indices.len() != accessor.count() {
+                    return Err(self.err(format!("{what}: index data shorter than its count")));
+                }
+                if let Some(bad) = indices.iter().find(|&&i| i as usize >= count) {
+                    return Err(self.err(format!(
+                        "{what}: index {bad} out of range ({count} vertices)"
+                    )));
+                }
+                indices
+            }
+            (Some(_), None) => return Err(self.err(format!("{what}: index data missing"))),
+            (None, _) => (0..count as u32).collect(),
+        };
+        let n = indices.len();
+        let corner = |i: usize| indices[i] + base as u32;
+        let triangles: Box<dyn Iterator<Item = [u32; 3]>> = match mode {
+            Mode::TriangleStrip => Box::new((0..n.saturating_sub(2)).map(|i| {
+                // Odd strip triangles swap two corners to keep the winding.
+                let odd = i % 2;
+                [corner(i), corner(i + 1 + odd), corner(i + 2 - odd)]
+            })),
+            Mode::TriangleFan => {
+                Box::new((1..n.saturating_sub(1)).map(|i| [corner(0), corner(i), corner(i + 1)]))
+            }
+            _ => {
+                if !n.is_multiple_of(3) {
+                    return Err(
+                        self.err(format!("{what}: {n} triangle indices, not a multiple of 3"))
+                    );
+                }
+                Box::new((0..n / 3).map(|t| [corner(3 * t), corner(3 * t + 1), corner(3 * t + 2)]))
+            }
+        };
+        // A mirroring transform turns counter-clockwise into clockwise; undo that.
+        let mirrored = world.determinant() < 0.0;
+        self.mesh
+            .triangles
+            .extend(triangles.map(|[a, b, c]| if mirrored { [a, c, b] } else { [a, b, c] }));
+        Ok(())
+    }
+}
