@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod generate;
 mod gltf;
 mod obj;
 mod ply;
