@@ -6,7 +6,9 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::format::{self, occupancy_words, AssetData, Header, Section, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N};
+use crate::format::{
+    self, occupancy_words, AssetData, Header, Section, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N,
+};
 use crate::geom::triangle_is_valid;
 use crate::linespace::{shaft_count, shaft_words, MaskTable};
 use crate::mesh::TriMesh;
@@ -38,7 +40,12 @@ pub enum BakeError {
     NoTriangles { source_triangles: usize },
     #[error("n = {n}, depth = {depth} needs about {} of memory, more than the {} available; lower n or depth",
         human_bytes(*estimate), human_bytes(*available))]
-    TooMuchMemory { n: u32, depth: u32, estimate: u64, available: u64 },
+    TooMuchMemory {
+        n: u32,
+        depth: u32,
+        estimate: u64,
+        available: u64,
+    },
     #[error("serialising the asset failed: {0}")]
     Serialize(String),
 }
@@ -76,10 +83,16 @@ pub struct Timings {
 
 pub fn check_params(p: Params) -> Result<(), BakeError> {
     if !(MIN_N..=MAX_N).contains(&p.n) {
-        return Err(BakeError::BadParams(format!("n = {} must be in {MIN_N}..={MAX_N}", p.n)));
+        return Err(BakeError::BadParams(format!(
+            "n = {} must be in {MIN_N}..={MAX_N}",
+            p.n
+        )));
     }
     if !(1..=MAX_DEPTH).contains(&p.depth) {
-        return Err(BakeError::BadParams(format!("depth = {} must be in 1..={MAX_DEPTH}", p.depth)));
+        return Err(BakeError::BadParams(format!(
+            "depth = {} must be in 1..={MAX_DEPTH}",
+            p.depth
+        )));
     }
     if (p.n as u64).pow(p.depth) > MAX_RESOLUTION {
         return Err(BakeError::BadParams(format!(
@@ -110,7 +123,9 @@ pub fn estimate_memory(mesh: &TriMesh, p: Params) -> u64 {
             .iter()
             .filter_map(|t| {
                 let v = t.map(|i| mesh.positions.get(i as usize).map(|p| Vec3::from(*p)));
-                let [Some(a), Some(b), Some(c)] = v else { return None };
+                let [Some(a), Some(b), Some(c)] = v else {
+                    return None;
+                };
                 let e = (a.max(b).max(c) - a.min(b).min(c)).max_element() as f64;
                 e.is_finite().then_some(e)
             })
@@ -125,7 +140,8 @@ pub fn estimate_memory(mesh: &TriMesh, p: Params) -> u64 {
         let refs = tris as f64 * (mean_extent / cell + 2.0).powi(2);
         // Node records, occupancy and line space of this level's nodes, plus the
         // build's (key, triangle) entries and the next level's lists.
-        bytes += (nodes * (4.0 + occupancy_words(p.n) as f64 * 8.0 + shaft_words(p.n) as f64 * 4.0)) as u64;
+        bytes += (nodes * (4.0 + occupancy_words(p.n) as f64 * 8.0 + shaft_words(p.n) as f64 * 4.0))
+            as u64;
         bytes += (refs * (16.0 + 4.0)) as u64;
         nodes = refs.min(n.powi(3 * (level as i32 + 1)));
     }

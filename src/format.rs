@@ -153,7 +153,11 @@ pub enum FormatError {
     #[error("{path}: not a linespace asset (bad magic number)")]
     NotLinespace { path: PathBuf },
     #[error("{path}: format version {major}.{minor} is not supported (this build reads {VERSION_MAJOR}.x)")]
-    UnsupportedVersion { path: PathBuf, major: u16, minor: u16 },
+    UnsupportedVersion {
+        path: PathBuf,
+        major: u16,
+        minor: u16,
+    },
     #[error("{path}: truncated: {what}")]
     Truncated { path: PathBuf, what: String },
     #[error("{path}: corrupt: {what}")]
@@ -179,6 +183,15 @@ impl Backing {
 pub struct Asset {
     backing: Backing,
     pub header: Header,
+}
+
+impl std::fmt::Debug for Asset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Asset")
+            .field("bytes", &self.bytes().len())
+            .field("header", &self.header)
+            .finish()
+    }
 }
 
 /// Typed in-place views of an asset's arrays.
@@ -273,9 +286,13 @@ impl Asset {
         check_params(&header).map_err(corrupt)?;
         let (off, len) = (header.archive_offset, header.archive_len);
         if off != HEADER_SIZE as u64 {
-            return Err(corrupt(format!("archive offset {off}, expected {HEADER_SIZE}")));
+            return Err(corrupt(format!(
+                "archive offset {off}, expected {HEADER_SIZE}"
+            )));
         }
-        let end = off.checked_add(len).ok_or_else(|| corrupt("archive length overflows".into()))?;
+        let end = off
+            .checked_add(len)
+            .ok_or_else(|| corrupt("archive length overflows".into()))?;
         if (bytes.len() as u64) < end {
             return Err(truncated(format!(
                 "{} bytes, the header promises {end}",
@@ -337,6 +354,14 @@ impl Asset {
         self.view_of(data)
     }
 
+    /// A native copy of the archived arrays (for tools that rewrite assets).
+    pub fn to_data(&self) -> AssetData {
+        // SAFETY: validated at construction, immutable since (see `view`).
+        let data =
+            unsafe { rkyv::access_unchecked::<ArchivedAssetData>(&self.bytes()[HEADER_SIZE..]) };
+        rkyv::deserialize::<AssetData, rancor::Error>(data).expect("validated archives deserialise")
+    }
+
     /// The whole file's bytes.
     pub fn bytes(&self) -> &[u8] {
         self.backing.bytes()
@@ -358,7 +383,10 @@ impl Asset {
 
 fn check_params(h: &Header) -> Result<(), String> {
     if h.header_size as usize != HEADER_SIZE {
-        return Err(format!("header size {}, expected {HEADER_SIZE}", h.header_size));
+        return Err(format!(
+            "header size {}, expected {HEADER_SIZE}",
+            h.header_size
+        ));
     }
     if !(MIN_N..=MAX_N).contains(&h.n) {
         return Err(format!("n = {} outside {MIN_N}..={MAX_N}", h.n));
@@ -366,10 +394,21 @@ fn check_params(h: &Header) -> Result<(), String> {
     if !(1..=MAX_DEPTH).contains(&h.depth) {
         return Err(format!("depth = {} outside 1..={MAX_DEPTH}", h.depth));
     }
-    if (h.n as u64).checked_pow(h.depth).is_none_or(|r| r > MAX_RESOLUTION) {
-        return Err(format!("n^depth = {}^{} exceeds {MAX_RESOLUTION}", h.n, h.depth));
+    if (h.n as u64)
+        .checked_pow(h.depth)
+        .is_none_or(|r| r > MAX_RESOLUTION)
+    {
+        return Err(format!(
+            "n^depth = {}^{} exceeds {MAX_RESOLUTION}",
+            h.n, h.depth
+        ));
     }
-    let finite = h.root_min.iter().chain(&h.bounds_min).chain(&h.bounds_max).all(|x| x.is_finite())
+    let finite = h
+        .root_min
+        .iter()
+        .chain(&h.bounds_min)
+        .chain(&h.bounds_max)
+        .all(|x| x.is_finite())
         && h.frame_offset.iter().all(|x| x.is_finite());
     if !finite || !(h.root_size.is_finite() && h.root_size > 0.0) {
         return Err("root box or bounds are not finite".into());
@@ -405,15 +444,25 @@ impl<'a> AssetView<'a> {
         let h = self.header;
         let inner = self.children.len();
         if inner != h.inner_nodes as usize {
-            return Err(format!("{inner} inner nodes, header says {}", h.inner_nodes));
+            return Err(format!(
+                "{inner} inner nodes, header says {}",
+                h.inner_nodes
+            ));
         }
         if self.levels.len() != h.depth as usize {
-            return Err(format!("{} levels, depth is {}", self.levels.len(), h.depth));
+            return Err(format!(
+                "{} levels, depth is {}",
+                self.levels.len(),
+                h.depth
+            ));
         }
         let mut next = 0u64;
         for (l, lv) in self.levels.iter().enumerate() {
             if lv.first as u64 != next || (l == 0 && lv.count != 1) {
-                return Err(format!("level {l} range {}+{} is not contiguous", lv.first, lv.count));
+                return Err(format!(
+                    "level {l} range {}+{} is not contiguous",
+                    lv.first, lv.count
+                ));
             }
             next += lv.count as u64;
         }
@@ -422,18 +471,34 @@ impl<'a> AssetView<'a> {
         }
         let wo = h.occupancy_words();
         if self.occupancy.len() != inner * wo {
-            return Err(format!("occupancy has {} words, expected {}", self.occupancy.len(), inner * wo));
+            return Err(format!(
+                "occupancy has {} words, expected {}",
+                self.occupancy.len(),
+                inner * wo
+            ));
         }
         if self.shafts.len() != inner * h.shaft_words() {
-            return Err(format!("shafts have {} words, expected {}", self.shafts.len(), inner * h.shaft_words()));
+            return Err(format!(
+                "shafts have {} words, expected {}",
+                self.shafts.len(),
+                inner * h.shaft_words()
+            ));
         }
-        let leaves = self.leaf_offsets.len().checked_sub(1).ok_or("leaf offsets are empty")?;
+        let leaves = self
+            .leaf_offsets
+            .len()
+            .checked_sub(1)
+            .ok_or("leaf offsets are empty")?;
         if leaves != h.leaves as usize {
             return Err(format!("{leaves} leaves, header says {}", h.leaves));
         }
         let cells = (h.n * h.n * h.n) as usize;
         let spare = (wo * 32 - cells) as u32;
-        let last_mask = if spare == 0 { u32::MAX } else { u32::MAX >> spare };
+        let last_mask = if spare == 0 {
+            u32::MAX
+        } else {
+            u32::MAX >> spare
+        };
         for (l, lv) in self.levels.iter().enumerate() {
             // Children of this level: the next level's nodes, or the leaves.
             let (mut expect, end) = match self.levels.get(l + 1) {
@@ -442,13 +507,19 @@ impl<'a> AssetView<'a> {
             };
             for node in lv.first as usize..(lv.first + lv.count) as usize {
                 if self.children[node] as u64 != expect {
-                    return Err(format!("node {node}: first child {} expected {expect}", self.children[node]));
+                    return Err(format!(
+                        "node {node}: first child {} expected {expect}",
+                        self.children[node]
+                    ));
                 }
                 let words = &self.occupancy[node * wo..(node + 1) * wo];
                 let mut rank = 0u32;
                 for (w, word) in words.iter().enumerate() {
                     if word.rank != rank {
-                        return Err(format!("node {node}: occupancy rank of word {w} is {}, expected {rank}", word.rank));
+                        return Err(format!(
+                            "node {node}: occupancy rank of word {w} is {}, expected {rank}",
+                            word.rank
+                        ));
                     }
                     if w == wo - 1 && word.bits & !last_mask != 0 {
                         return Err(format!("node {node}: occupancy bits beyond child {cells}"));
@@ -458,12 +529,17 @@ impl<'a> AssetView<'a> {
                 expect += rank as u64;
             }
             if expect != end {
-                return Err(format!("level {l}: children end at {expect}, expected {end}"));
+                return Err(format!(
+                    "level {l}: children end at {expect}, expected {end}"
+                ));
             }
         }
         let refs = self.leaf_tris.len();
         if refs != h.leaf_refs as usize {
-            return Err(format!("{refs} leaf references, header says {}", h.leaf_refs));
+            return Err(format!(
+                "{refs} leaf references, header says {}",
+                h.leaf_refs
+            ));
         }
         if self.leaf_offsets[0] != 0 || *self.leaf_offsets.last().unwrap_or(&0) as usize != refs {
             return Err("leaf offsets do not span the leaf triangle list".into());
@@ -473,13 +549,23 @@ impl<'a> AssetView<'a> {
         }
         let tris = self.triangles.len();
         if tris != h.triangle_count as usize {
-            return Err(format!("{tris} triangles, header says {}", h.triangle_count));
+            return Err(format!(
+                "{tris} triangles, header says {}",
+                h.triangle_count
+            ));
         }
         // A branch-free maximum vectorises; the error path finds the culprit.
         let max = self.leaf_tris.iter().fold(0u32, |m, &t| m.max(t));
         if refs > 0 && max as usize >= tris {
-            let k = self.leaf_tris.iter().position(|&t| t as usize >= tris).unwrap_or(0);
-            return Err(format!("leaf triangle reference {k} is {}, there are {tris} triangles", self.leaf_tris[k]));
+            let k = self
+                .leaf_tris
+                .iter()
+                .position(|&t| t as usize >= tris)
+                .unwrap_or(0);
+            return Err(format!(
+                "leaf triangle reference {k} is {}, there are {tris} triangles",
+                self.leaf_tris[k]
+            ));
         }
         Ok(())
     }
@@ -509,12 +595,27 @@ pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, Stri
         len: bytes as u64,
     };
     header.sections = [
-        sec(archived.children.as_ptr().cast(), archived.children.len() * 4),
-        sec(archived.occupancy.as_ptr().cast(), archived.occupancy.len() * 8),
+        sec(
+            archived.children.as_ptr().cast(),
+            archived.children.len() * 4,
+        ),
+        sec(
+            archived.occupancy.as_ptr().cast(),
+            archived.occupancy.len() * 8,
+        ),
         sec(archived.shafts.as_ptr().cast(), archived.shafts.len() * 4),
-        sec(archived.leaf_offsets.as_ptr().cast(), archived.leaf_offsets.len() * 4),
-        sec(archived.leaf_tris.as_ptr().cast(), archived.leaf_tris.len() * 4),
-        sec(archived.triangles.as_ptr().cast(), archived.triangles.len() * 36),
+        sec(
+            archived.leaf_offsets.as_ptr().cast(),
+            archived.leaf_offsets.len() * 4,
+        ),
+        sec(
+            archived.leaf_tris.as_ptr().cast(),
+            archived.leaf_tris.len() * 4,
+        ),
+        sec(
+            archived.triangles.as_ptr().cast(),
+            archived.triangles.len() * 36,
+        ),
     ];
     header.header_hash = header.hash();
     let mut out = Vec::with_capacity(HEADER_SIZE + archive.len());
@@ -536,6 +637,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .suffix(".tmp")
         .tempfile_in(dir)?;
     tmp.write_all(bytes)?;
+    // Temporary files are private (0600); the asset is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))?;
+    }
     tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())

@@ -48,7 +48,9 @@ impl Prepared {
         // Exponent of m: scale so that max |dir| is in [1, 2).
         let e = exponent(m);
         // Two exact steps: 2^-e alone can overflow (subnormal m) or be subnormal.
-        let dir = dir * pow2_normal((-e / 2).clamp(-126, 127)) * pow2_normal((-e - (-e / 2)).clamp(-126, 127));
+        let dir = dir
+            * pow2_normal((-e / 2).clamp(-126, 127))
+            * pow2_normal((-e - (-e / 2)).clamp(-126, 127));
         let t_scale = pow2(e);
         let a = dir.abs();
         let kz = if a.x >= a.y && a.x >= a.z {
@@ -224,7 +226,17 @@ mod tests {
 
     #[test]
     fn direction_scaling_is_exact() {
-        for &m in &[1.0f32, 1.5, 2.0, 3.99, 1e-30, 1e30, f32::MIN_POSITIVE, 1e-45, f32::MAX] {
+        for &m in &[
+            1.0f32,
+            1.5,
+            2.0,
+            3.99,
+            1e-30,
+            1e30,
+            f32::MIN_POSITIVE,
+            1e-45,
+            f32::MAX,
+        ] {
             let e = exponent(m);
             assert!(pow2(e) <= m && (e == 127 || m < pow2(e + 1)), "{m} {e}");
             let r = Prepared::new(Vec3::ZERO, Vec3::new(0.0, -m, m * 0.25)).unwrap();
@@ -249,7 +261,10 @@ mod tests {
 
     #[test]
     fn prepared_rejects_bad_rays() {
-        assert_eq!(Prepared::new(Vec3::ZERO, Vec3::ZERO).unwrap_err(), RayError::ZeroDirection);
+        assert_eq!(
+            Prepared::new(Vec3::ZERO, Vec3::ZERO).unwrap_err(),
+            RayError::ZeroDirection
+        );
         assert_eq!(
             Prepared::new(Vec3::new(f32::NAN, 0.0, 0.0), Vec3::X).unwrap_err(),
             RayError::NotFinite
@@ -265,10 +280,22 @@ mod tests {
         let h = DVec3::splat(0.5);
         let tri = |a: [f64; 3], b: [f64; 3], cc: [f64; 3]| [a.into(), b.into(), cc.into()];
         // Triangle through the box.
-        assert!(tri_box_overlap(c, h, tri([-1., -1., 0.], [1., -1., 0.], [0., 1., 0.])));
+        assert!(tri_box_overlap(
+            c,
+            h,
+            tri([-1., -1., 0.], [1., -1., 0.], [0., 1., 0.])
+        ));
         // Triangle touching a face exactly (closed test).
-        assert!(tri_box_overlap(c, h, tri([0.5, -1., -1.], [0.5, 1., -1.], [0.5, 0., 1.])));
+        assert!(tri_box_overlap(
+            c,
+            h,
+            tri([0.5, -1., -1.], [0.5, 1., -1.], [0.5, 0., 1.])
+        ));
         // Triangle whose AABB overlaps the box but which passes beside a corner.
-        assert!(!tri_box_overlap(c, h, tri([0.9, 0.0, -2.0], [0.0, 0.9, -2.0], [0.45, 0.45, 2.0])));
+        assert!(!tri_box_overlap(
+            c,
+            h,
+            tri([0.9, 0.0, -2.0], [0.0, 0.9, -2.0], [0.45, 0.45, 2.0])
+        ));
     }
 }

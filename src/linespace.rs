@@ -145,18 +145,20 @@ impl MaskTable {
         let w = self.words_per_row;
         let nodes = occupancy.len() / wo;
         let mut out = vec![0u32; nodes * w];
-        out.par_chunks_mut(w).zip(occupancy.par_chunks(wo)).for_each(|(ls, occ)| {
-            for (wi, word) in occ.iter().enumerate() {
-                let mut bits = word.bits;
-                while bits != 0 {
-                    let c = wi * 32 + bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    for (a, b) in ls.iter_mut().zip(self.row(c)) {
-                        *a |= b;
+        out.par_chunks_mut(w)
+            .zip(occupancy.par_chunks(wo))
+            .for_each(|(ls, occ)| {
+                for (wi, word) in occ.iter().enumerate() {
+                    let mut bits = word.bits;
+                    while bits != 0 {
+                        let c = wi * 32 + bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        for (a, b) in ls.iter_mut().zip(self.row(c)) {
+                            *a |= b;
+                        }
                     }
                 }
-            }
-        });
+            });
         out
     }
 }
@@ -198,7 +200,11 @@ fn axis_interval(a: End, b: End, cell: usize) -> (f64, f64) {
 
 /// Restricts `[lo, hi]` to the t with `x0 + t·slope <= bound` (`le`) or `>= bound`.
 fn half_line(x0: f64, slope: f64, bound: f64, le: bool, lo: &mut f64, hi: &mut f64) {
-    let (x0, slope, bound) = if le { (x0, slope, bound) } else { (-x0, -slope, -bound) };
+    let (x0, slope, bound) = if le {
+        (x0, slope, bound)
+    } else {
+        (-x0, -slope, -bound)
+    };
     // x0 + t slope <= bound
     if slope == 0.0 {
         if x0 > bound {

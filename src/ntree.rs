@@ -147,7 +147,11 @@ fn overlaps(
     tri: &[f32; 9],
 ) -> impl Iterator<Item = usize> {
     let v: [DVec3; 3] = std::array::from_fn(|k| {
-        DVec3::new(tri[3 * k] as f64, tri[3 * k + 1] as f64, tri[3 * k + 2] as f64)
+        DVec3::new(
+            tri[3 * k] as f64,
+            tri[3 * k + 1] as f64,
+            tri[3 * k + 2] as f64,
+        )
     });
     let lo = v[0].min(v[1]).min(v[2]);
     let hi = v[0].max(v[1]).max(v[2]);

@@ -185,9 +185,17 @@ impl<'a> Tracer<'a> {
 
     /// Tests a leaf's triangles, keeping the closest hit (ties: lowest index).
     #[inline(always)]
-    fn leaf<const ANY: bool>(&self, leaf: usize, s: &Setup, best: &mut Option<(f32, u32, f32, f32)>) -> bool {
+    fn leaf<const ANY: bool>(
+        &self,
+        leaf: usize,
+        s: &Setup,
+        best: &mut Option<(f32, u32, f32, f32)>,
+    ) -> bool {
         let v = &self.view;
-        let (a, b) = (v.leaf_offsets[leaf] as usize, v.leaf_offsets[leaf + 1] as usize);
+        let (a, b) = (
+            v.leaf_offsets[leaf] as usize,
+            v.leaf_offsets[leaf + 1] as usize,
+        );
         for &prim in &v.leaf_tris[a..b] {
             let tmax = best.map_or(s.tmax, |b| b.0);
             if let Some((t, u, w)) = s.pr.intersect(&v.triangles[prim as usize], s.tmin, tmax) {
@@ -220,9 +228,8 @@ impl<'a> Tracer<'a> {
         a_out: usize,
     ) -> bool {
         let n = self.n;
-        let coords = |t: f32| -> [f32; 3] {
-            std::array::from_fn(|k| (t - base[k]) * w.inv_scale[level][k])
-        };
+        let coords =
+            |t: f32| -> [f32; 3] { std::array::from_fn(|k| (t - base[k]) * w.inv_scale[level][k]) };
         let m = w.margin[level];
         let Some(pa) = patch_of(n, a_in, coords(t_near), m) else {
             return true;
@@ -238,7 +245,10 @@ impl<'a> Tracer<'a> {
             return true;
         }
         let s = shaft_index(n, fa, pa, fb, pb);
-        bit(&self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws], s)
+        bit(
+            &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws],
+            s,
+        )
     }
 
     fn walk<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
@@ -330,11 +340,14 @@ impl<'a> Tracer<'a> {
                 return best;
             }
             let sc = &w.scale[sp];
-            let tn: [f32; 3] = std::array::from_fn(|k| {
-                f.base[k] + (f.idx[k] + w.pos[k] as i32) as f32 * sc[k]
-            });
+            let tn: [f32; 3] =
+                std::array::from_fn(|k| f.base[k] + (f.idx[k] + w.pos[k] as i32) as f32 * sc[k]);
             let axis = if tn[0] < tn[1] {
-                if tn[0] < tn[2] { 0 } else { 2 }
+                if tn[0] < tn[2] {
+                    0
+                } else {
+                    2
+                }
             } else if tn[1] < tn[2] {
                 1
             } else {
@@ -376,7 +389,9 @@ impl<'a> Tracer<'a> {
                             (c_near, c_in) = (e, k);
                         }
                     }
-                    if !use_ls || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis) {
+                    if !use_ls
+                        || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
+                    {
                         sp += 1;
                         stack[sp] = self.frame(&w, sp, child, cbase, t_in, t_exit.min(f_end));
                         pushed = true;
@@ -400,7 +415,15 @@ impl<'a> Tracer<'a> {
     }
 
     /// A node's frame with its entry cell at `t_start`.
-    fn frame(&self, w: &Walk, level: usize, node: u32, base: [f32; 3], t_start: f32, t_end: f32) -> Frame {
+    fn frame(
+        &self,
+        w: &Walk,
+        level: usize,
+        node: u32,
+        base: [f32; 3],
+        t_start: f32,
+        t_end: f32,
+    ) -> Frame {
         let last = self.n as i32 - 1;
         let idx = std::array::from_fn(|k| {
             let u = (t_start - base[k]) * w.inv_scale[level][k];

@@ -21,7 +21,10 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     let table = MaskTable::build(n);
     let expect = table.line_spaces(v.occupancy);
     if let Some(i) = expect.iter().zip(v.shafts).position(|(a, b)| a != b) {
-        return Err(format!("line space of node {} differs from its children's masks (word {i})", i / h.shaft_words()));
+        return Err(format!(
+            "line space of node {} differs from its children's masks (word {i})",
+            i / h.shaft_words()
+        ));
     }
     // Cell coordinates of every node, level by level, to check the leaves.
     let mut coords: Vec<[u32; 3]> = vec![[0; 3]];
@@ -55,24 +58,34 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     let cell = h.root_size as f64 / (n as f64).powi(h.depth as i32);
     let root_min = DVec3::from(h.root_min.map(f64::from));
     let half = DVec3::splat(cell * 0.5 + h.root_size as f64 * CELL_MARGIN);
-    leaf_coords.par_iter().enumerate().try_for_each(|(leaf, c)| {
-        let tris = &v.leaf_tris[v.leaf_offsets[leaf] as usize..v.leaf_offsets[leaf + 1] as usize];
-        if tris.is_empty() {
-            return Err(format!("leaf {leaf} is empty"));
-        }
-        let center = root_min + (DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + 0.5) * cell;
-        for &t in tris {
-            let tri = &v.triangles[t as usize];
-            let p: [glam::Vec3; 3] = std::array::from_fn(|k| glam::Vec3::from_slice(&tri[3 * k..3 * k + 3]));
-            if !triangle_is_valid(p) {
-                return Err(format!("leaf {leaf} lists triangle {t}, which is degenerate or not finite"));
+    leaf_coords
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(leaf, c)| {
+            let tris =
+                &v.leaf_tris[v.leaf_offsets[leaf] as usize..v.leaf_offsets[leaf + 1] as usize];
+            if tris.is_empty() {
+                return Err(format!("leaf {leaf} is empty"));
             }
-            if !tri_box_overlap(center, half, p.map(|x| x.as_dvec3())) {
-                return Err(format!("leaf {leaf} lists triangle {t}, which does not overlap the leaf's cell"));
+            let center =
+                root_min + (DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + 0.5) * cell;
+            for &t in tris {
+                let tri = &v.triangles[t as usize];
+                let p: [glam::Vec3; 3] =
+                    std::array::from_fn(|k| glam::Vec3::from_slice(&tri[3 * k..3 * k + 3]));
+                if !triangle_is_valid(p) {
+                    return Err(format!(
+                        "leaf {leaf} lists triangle {t}, which is degenerate or not finite"
+                    ));
+                }
+                if !tri_box_overlap(center, half, p.map(|x| x.as_dvec3())) {
+                    return Err(format!(
+                        "leaf {leaf} lists triangle {t}, which does not overlap the leaf's cell"
+                    ));
+                }
             }
-        }
-        Ok(())
-    })?;
+            Ok(())
+        })?;
     Ok(format!(
         "checksum, {} line spaces, {} leaves, {} triangle references",
         h.inner_nodes, h.leaves, h.leaf_refs

@@ -22,7 +22,11 @@ fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str, Ra
         .step_by(3)
         .map(|&t| {
             let x = &v.triangles[t as usize];
-            [Vec3::from_slice(&x[0..3]), Vec3::from_slice(&x[3..6]), Vec3::from_slice(&x[6..9])]
+            [
+                Vec3::from_slice(&x[0..3]),
+                Vec3::from_slice(&x[3..6]),
+                Vec3::from_slice(&x[6..9]),
+            ]
         })
         .collect();
     let mut rng = Rng(seed);
@@ -35,7 +39,9 @@ fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str, Ra
         t[0] + (t[1] - t[0]) * a + (t[2] - t[0]) * b
     };
     let far = |rng: &mut Rng| c + rng.unit() * size * 1.5;
-    let in_box = |rng: &mut Rng, k: f32| c + Vec3::new(rng.range(-k, k), rng.range(-k, k), rng.range(-k, k)) * size;
+    let in_box = |rng: &mut Rng, k: f32| {
+        c + Vec3::new(rng.range(-k, k), rng.range(-k, k), rng.range(-k, k)) * size
+    };
     // A plane coordinate of the node/cell grid at some level, exactly as the
     // tracer computes it (root_min + i * cell).
     let grid = |rng: &mut Rng, axis: usize| {
@@ -151,37 +157,66 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
         }
     }
     let hits = results.len();
-    eprintln!("{name}: {} rays, {} ties, {} failures", rays.len(), ties, failures.len());
-    assert!(failures.is_empty(), "{name}: {} of {} rays disagree with brute force:\n{}", failures.len(), hits, failures[..failures.len().min(10)].join("\n"));
+    eprintln!(
+        "{name}: {} rays, {} ties, {} failures",
+        rays.len(),
+        ties,
+        failures.len()
+    );
+    assert!(
+        failures.is_empty(),
+        "{name}: {} of {} rays disagree with brute force:\n{}",
+        failures.len(),
+        hits,
+        failures[..failures.len().min(10)].join("\n")
+    );
     rays.len()
 }
 
 #[test]
 fn bunny_matches_brute_force() {
-    let Some(m) = real_mesh("stanford-bunny.obj") else { return };
+    let Some(m) = real_mesh("stanford-bunny.obj") else {
+        return;
+    };
     check("bunny n6 d3", &bake_mesh(&m, 6, 3), 6000, 1);
     check("bunny n4 d2", &bake_mesh(&m, 4, 2), 2000, 2);
 }
 
 #[test]
 fn teapot_matches_brute_force() {
-    let Some(m) = real_mesh("teapot.obj") else { return };
+    let Some(m) = real_mesh("teapot.obj") else {
+        return;
+    };
     check("teapot n6 d3", &bake_mesh(&m, 6, 3), 20000, 3);
     check("teapot n8 d2", &bake_mesh(&m, 8, 2), 8000, 4);
     check("teapot n2 d6", &bake_mesh(&m, 2, 6), 8000, 5);
-    check("teapot x1e-4", &bake_mesh(&scaled(&m, 1e-4, Vec3::ZERO), 6, 3), 5000, 6);
-    check("teapot x1e5", &bake_mesh(&scaled(&m, 1e5, Vec3::ZERO), 6, 3), 5000, 7);
+    check(
+        "teapot x1e-4",
+        &bake_mesh(&scaled(&m, 1e-4, Vec3::ZERO), 6, 3),
+        5000,
+        6,
+    );
+    check(
+        "teapot x1e5",
+        &bake_mesh(&scaled(&m, 1e5, Vec3::ZERO), 6, 3),
+        5000,
+        7,
+    );
 }
 
 #[test]
 fn sponza_matches_brute_force() {
-    let Some(m) = real_mesh("sponza.obj") else { return };
+    let Some(m) = real_mesh("sponza.obj") else {
+        return;
+    };
     check("sponza n6 d3", &bake_mesh(&m, 6, 3), 6000, 8);
 }
 
 #[test]
 fn dragon_matches_brute_force() {
-    let Some(m) = real_mesh("dragon_vrip_res4.ply.gz") else { return };
+    let Some(m) = real_mesh("dragon_vrip_res4.ply.gz") else {
+        return;
+    };
     check("dragon res4 n6 d3", &bake_mesh(&m, 6, 3), 20000, 9);
     check("dragon res4 n5 d4", &bake_mesh(&m, 5, 4), 8000, 10);
 }

@@ -12,7 +12,11 @@ use linespace::verify;
 
 /// Bake a triangle mesh (OBJ, PLY, PLY.GZ, glTF, GLB) into a line-space asset.
 #[derive(Parser)]
-#[command(version, args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -72,7 +76,10 @@ fn main() -> ExitCode {
 }
 
 fn default_output(mesh: &Path) -> PathBuf {
-    let name = mesh.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = mesh
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let lower = name.to_ascii_lowercase();
     let stem = [".ply.gz", ".obj", ".ply", ".gltf", ".glb"]
         .iter()
@@ -84,26 +91,35 @@ fn default_output(mesh: &Path) -> PathBuf {
 
 fn run_bake(a: BakeArgs) -> Result<()> {
     let mesh_path = a.mesh.expect("clap requires the mesh");
-    let params = Params { n: a.n, depth: a.depth };
+    let params = Params {
+        n: a.n,
+        depth: a.depth,
+    };
     bake::check_params(params)?;
     let out = a.output.unwrap_or_else(|| default_output(&mesh_path));
     let bar = if a.quiet {
         indicatif::ProgressBar::hidden()
     } else {
         let b = indicatif::ProgressBar::new_spinner();
-        b.set_style(indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}").expect("valid template"));
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
+                .expect("valid template"),
+        );
         b.enable_steady_tick(std::time::Duration::from_millis(100));
         b
     };
     bar.set_message(format!("reading {}", mesh_path.display()));
     let t = Instant::now();
-    let source = std::fs::read(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?;
+    let source =
+        std::fs::read(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?;
     let source_hash = xxhash_rust::xxh3::xxh3_128(&source).to_le_bytes();
     drop(source);
     let mesh = linespace::mesh::load(&mesh_path)?;
     let load_s = t.elapsed().as_secs_f64();
-    let (bytes, report) = bake::bake(&mesh, params, source_hash, &mut |phase| bar.set_message(phase.to_string()))
-        .with_context(|| format!("baking {}", mesh_path.display()))?;
+    let (bytes, report) = bake::bake(&mesh, params, source_hash, &mut |phase| {
+        bar.set_message(phase.to_string())
+    })
+    .with_context(|| format!("baking {}", mesh_path.display()))?;
     format::write_atomic(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
     if a.json {
@@ -123,10 +139,21 @@ fn run_bake(a: BakeArgs) -> Result<()> {
         r.source_triangles, r.kept_triangles, r.dropped_degenerate, r.dropped_nonfinite
     );
     println!("  n, depth    {}, {}", r.params.n, r.params.depth);
-    for (l, (c, f)) in r.nodes_per_level.iter().zip(&r.filled_shaft_ratio).enumerate() {
-        println!("  level {l}     {c:>8} inner nodes, {:>5.1}% of shafts filled", f * 100.0);
+    for (l, (c, f)) in r
+        .nodes_per_level
+        .iter()
+        .zip(&r.filled_shaft_ratio)
+        .enumerate()
+    {
+        println!(
+            "  level {l}     {c:>8} inner nodes, {:>5.1}% of shafts filled",
+            f * 100.0
+        );
     }
-    println!("  leaves      {} ({} triangle references)", r.leaves, r.leaf_refs);
+    println!(
+        "  leaves      {} ({} triangle references)",
+        r.leaves, r.leaf_refs
+    );
     for (name, b) in &r.section_bytes {
         println!("  {name:<12}{:>12}", human_bytes(*b));
     }
@@ -146,7 +173,11 @@ fn info(file: &Path, json: bool) -> Result<()> {
     let h = asset.header;
     let v = asset.view();
     let levels: Vec<u32> = v.levels.iter().map(|l| l.count).collect();
-    let sections: Vec<(&str, u64)> = format::SECTION_NAMES.iter().copied().zip(h.sections.iter().map(|s| s.len)).collect();
+    let sections: Vec<(&str, u64)> = format::SECTION_NAMES
+        .iter()
+        .copied()
+        .zip(h.sections.iter().map(|s| s.len))
+        .collect();
     if json {
         let j = serde_json::json!({
             "file": file,
@@ -165,7 +196,12 @@ fn info(file: &Path, json: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&j)?);
         return Ok(());
     }
-    println!("{}: linespace asset, format {}.{}", file.display(), h.version_major, h.version_minor);
+    println!(
+        "{}: linespace asset, format {}.{}",
+        file.display(),
+        h.version_major,
+        h.version_minor
+    );
     println!("  n, depth      {}, {}", h.n, h.depth);
     println!("  root          min {:?}, size {}", h.root_min, h.root_size);
     println!("  bounds        {:?} .. {:?}", h.bounds_min, h.bounds_max);
@@ -173,11 +209,17 @@ fn info(file: &Path, json: bool) -> Result<()> {
     println!("  source hash   {}", hex(&h.source_hash));
     println!("  triangles     {}", h.triangle_count);
     println!("  inner nodes   {} per level {levels:?}", h.inner_nodes);
-    println!("  leaves        {} ({} triangle references)", h.leaves, h.leaf_refs);
+    println!(
+        "  leaves        {} ({} triangle references)",
+        h.leaves, h.leaf_refs
+    );
     for (name, b) in sections {
         println!("  {name:<14}{:>12}", human_bytes(b));
     }
-    println!("  file          {:>12}", human_bytes(asset.bytes().len() as u64));
+    println!(
+        "  file          {:>12}",
+        human_bytes(asset.bytes().len() as u64)
+    );
     println!("  opened in     {:.3} ms", open_s * 1e3);
     Ok(())
 }

@@ -47,7 +47,11 @@ enum AccelArg {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Rays { asset, any_hit, accel } => rays(asset, any_hit, accel),
+        Command::Rays {
+            asset,
+            any_hit,
+            accel,
+        } => rays(asset, any_hit, accel),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -79,10 +83,15 @@ fn rays(path: PathBuf, any_hit: bool, accel: AccelArg) -> Result<()> {
             Err(e) => bail!("stdin:{lineno}: {e}"),
         };
         if any_hit {
-            let hit = tracer.any_hit(&ray).map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
+            let hit = tracer
+                .any_hit(&ray)
+                .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
             writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
         } else {
-            match tracer.closest_hit(&ray).map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))? {
+            match tracer
+                .closest_hit(&ray)
+                .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?
+            {
                 Some(h) => writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?,
                 None => writeln!(out, "miss")?,
             }

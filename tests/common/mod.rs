@@ -18,7 +18,10 @@ pub fn data_dir(what: &str) -> Option<PathBuf> {
         return Some(dir);
     }
     if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("{} is missing; CI must have the real meshes ({what})", dir.display());
+        panic!(
+            "{} is missing; CI must have the real meshes ({what})",
+            dir.display()
+        );
     }
     eprintln!("SKIPPED {what}: {} not found", dir.display());
     None
@@ -37,7 +40,11 @@ pub fn bake_mesh(m: &TriMesh, n: u32, depth: u32) -> Asset {
 
 pub fn scaled(m: &TriMesh, s: f32, offset: Vec3) -> TriMesh {
     TriMesh {
-        positions: m.positions.iter().map(|p| (Vec3::from(*p) * s + offset).to_array()).collect(),
+        positions: m
+            .positions
+            .iter()
+            .map(|p| (Vec3::from(*p) * s + offset).to_array())
+            .collect(),
         triangles: m.triangles.clone(),
     }
 }
@@ -65,7 +72,11 @@ impl Rng {
     }
     pub fn unit(&mut self) -> Vec3 {
         loop {
-            let v = Vec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+            let v = Vec3::new(
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+            );
             let l = v.length_squared();
             if l > 1e-6 && l <= 1.0 {
                 return v / l.sqrt();

@@ -1,0 +1,172 @@
+//! The `.lsb` format: round trips, truncation, bit flips, and a golden file
+//! that must keep loading until the major version changes.
+
+mod common;
+
+use common::*;
+use linespace::format::{self, Asset, FormatError};
+use linespace::mesh::generate;
+use linespace::rays::{parse_ray, RayLine};
+use linespace::trace::{Accel, Ray, Tracer};
+
+fn small_asset_bytes() -> Vec<u8> {
+    let (bytes, _) = linespace::bake::bake(
+        &generate::icosphere(1),
+        linespace::bake::Params { n: 2, depth: 2 },
+        [7; 16],
+        &mut |_| {},
+    )
+    .unwrap();
+    bytes
+}
+
+/// Traces a few rays; a file that opened must never make the tracer panic.
+fn smoke(asset: &Asset) {
+    let v = asset.view();
+    let t = Tracer::new(v, Accel::LineSpace);
+    let mut rng = Rng(3);
+    for _ in 0..20 {
+        let r = Ray::new(rng.unit() * 3.0, rng.unit());
+        let _ = t.closest_hit(&r);
+        let _ = t.any_hit(&r);
+    }
+}
+
+#[test]
+fn round_trip_is_byte_identical() {
+    let bytes = small_asset_bytes();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("a.lsb");
+    format::write_atomic(&path, &bytes).unwrap();
+    let asset = Asset::open(&path).unwrap();
+    assert_eq!(asset.bytes(), &bytes[..]);
+    let again = format::write_bytes(asset.header, &asset.to_data()).unwrap();
+    assert_eq!(
+        again, bytes,
+        "deserialise + serialise must reproduce the file"
+    );
+    linespace::verify::verify(&asset).unwrap();
+    // Nothing but the target is left in the folder.
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec!["a.lsb"]);
+}
+
+#[test]
+fn every_truncation_is_an_error() {
+    let bytes = small_asset_bytes();
+    for len in 0..bytes.len() {
+        match Asset::from_bytes(&bytes[..len]) {
+            Ok(_) => panic!("a file truncated to {len} of {} bytes opened", bytes.len()),
+            Err(
+                FormatError::NotLinespace { .. }
+                | FormatError::Truncated { .. }
+                | FormatError::Corrupt { .. },
+            ) => {}
+            Err(e) => panic!("unexpected error kind at {len}: {e}"),
+        }
+    }
+}
+
+#[test]
+fn bit_flips_give_an_error_or_a_valid_file() {
+    let bytes = small_asset_bytes();
+    let (mut errors, mut valid, mut deep_fail) = (0, 0, 0);
+    for byte in 0..bytes.len() {
+        for b in 0..8 {
+            let mut f = bytes.clone();
+            f[byte] ^= 1 << b;
+            match Asset::from_bytes(&f) {
+                Err(_) => errors += 1,
+                Ok(a) => {
+                    valid += 1;
+                    smoke(&a);
+                    // Flips that open are caught by the archive checksum.
+                    if byte >= format::HEADER_SIZE && linespace::verify::verify(&a).is_err() {
+                        deep_fail += 1;
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("{} bit flips: {errors} rejected at open, {valid} opened ({deep_fail} of those rejected by verify)", bytes.len() * 8);
+    assert!(errors > 0);
+}
+
+#[test]
+fn foreign_and_future_files_are_refused_clearly() {
+    let bytes = small_asset_bytes();
+    let e = Asset::from_bytes(b"v 0 0 0\nv 1 0 0\n").unwrap_err();
+    assert!(matches!(e, FormatError::NotLinespace { .. }), "{e}");
+    let mut future = bytes.clone();
+    future[8] = 2; // version_major
+    let e = Asset::from_bytes(&future).unwrap_err();
+    assert!(e.to_string().contains("version 2.0"), "{e}");
+    let e = Asset::open(std::path::Path::new("/nonexistent/x.lsb"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("/nonexistent/x.lsb"), "{e}");
+}
+
+const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden-v1.lsb");
+const GOLDEN_RAYS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golden-v1.rays");
+
+/// The golden file: written by format 1.0 from `icosphere(2)`, n = 3, depth = 2.
+/// `LINESPACE_BLESS=1` rewrites it (only ever for a new major version).
+#[test]
+fn golden_file_keeps_loading() {
+    if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
+        let (bytes, _) = linespace::bake::bake(
+            &generate::icosphere(2),
+            linespace::bake::Params { n: 3, depth: 2 },
+            [0; 16],
+            &mut |_| {},
+        )
+        .unwrap();
+        format::write_atomic(std::path::Path::new(GOLDEN), &bytes).unwrap();
+        let a = Asset::from_bytes(&bytes).unwrap();
+        let t = Tracer::new(a.view(), Accel::Brute);
+        let mut rng = Rng(11);
+        let mut out = String::new();
+        for _ in 0..64 {
+            let o = rng.unit() * 2.0;
+            let d = rng.unit() * 0.7 - o;
+            let answer = match t.closest_hit(&Ray::new(o, d)).unwrap() {
+                Some(h) => format!("{} {} {} {}", h.t, h.prim, h.u, h.v),
+                None => "miss".into(),
+            };
+            out += &format!(
+                "{} {} {} {} {} {} = {answer}\n",
+                o.x, o.y, o.z, d.x, d.y, d.z
+            );
+        }
+        std::fs::write(GOLDEN_RAYS, out).unwrap();
+    }
+    let asset = Asset::open(std::path::Path::new(GOLDEN)).unwrap();
+    let h = asset.header;
+    assert_eq!(
+        (h.version_major, h.n, h.depth, h.triangle_count),
+        (1, 3, 2, 320)
+    );
+    linespace::verify::verify(&asset).unwrap();
+    let t = Tracer::new(asset.view(), Accel::LineSpace);
+    let text = std::fs::read_to_string(GOLDEN_RAYS).unwrap();
+    let mut hits = 0;
+    for line in text.lines() {
+        let (ray, want) = line.split_once(" = ").unwrap();
+        let RayLine::Ray(r) = parse_ray(ray, h.frame_offset).unwrap() else {
+            panic!()
+        };
+        let got = match t.closest_hit(&r).unwrap() {
+            Some(h) => {
+                hits += 1;
+                format!("{} {} {} {}", h.t, h.prim, h.u, h.v)
+            }
+            None => "miss".into(),
+        };
+        assert_eq!(got, want, "golden ray {ray}");
+    }
+    assert!(hits > 10);
+}
