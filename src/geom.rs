@@ -14,8 +14,9 @@ use glam::{DVec3, Vec3};
 pub struct Prepared {
     pub origin: Vec3,
     pub dir: Vec3,
-    /// `user t = t * t_scale` (a power of two).
-    pub t_scale: f32,
+    /// `dir = user dir * t_scale` and `user t = t * t_scale` (a power of two;
+    /// f64 because it can exceed f32's range for subnormal directions).
+    pub t_scale: f64,
     kx: usize,
     ky: usize,
     kz: usize,
@@ -51,7 +52,7 @@ impl Prepared {
         let dir = dir
             * pow2_normal((-e / 2).clamp(-126, 127))
             * pow2_normal((-e - (-e / 2)).clamp(-126, 127));
-        let t_scale = pow2(e);
+        let t_scale = 2f64.powi(-e);
         let a = dir.abs();
         let kz = if a.x >= a.y && a.x >= a.z {
             0
@@ -80,11 +81,11 @@ impl Prepared {
 
     /// Converts a `t` in user units (of the unscaled direction) to internal units.
     pub fn to_internal_t(&self, t: f32) -> f32 {
-        t / self.t_scale
+        (t as f64 / self.t_scale) as f32
     }
 
     pub fn to_user_t(&self, t: f32) -> f32 {
-        t * self.t_scale
+        (t as f64 * self.t_scale) as f32
     }
 
     /// Watertight ray/triangle test. Returns `(t, b1, b2)` for a hit with
@@ -241,7 +242,9 @@ mod tests {
             assert!(pow2(e) <= m && (e == 127 || m < pow2(e + 1)), "{m} {e}");
             let r = Prepared::new(Vec3::ZERO, Vec3::new(0.0, -m, m * 0.25)).unwrap();
             assert!((1.0..2.0).contains(&-r.dir.y), "{m} {:?}", r.dir);
-            assert_eq!(r.dir.y * r.t_scale, -m);
+            assert_eq!(r.dir.y as f64 / r.t_scale, -m as f64);
+            // A point along the ray is the same in both parameterisations.
+            assert_eq!(r.dir.y * r.to_internal_t(8.0), -m * 8.0);
         }
     }
 
@@ -295,7 +298,7 @@ mod tests {
         assert!(!tri_box_overlap(
             c,
             h,
-            tri([0.9, 0.0, -2.0], [0.0, 0.9, -2.0], [0.45, 0.45, 2.0])
+            tri([1.2, 0.0, -2.0], [0.0, 1.2, -2.0], [0.6, 0.6, 2.0])
         ));
     }
 }

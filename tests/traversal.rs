@@ -112,6 +112,10 @@ fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str, Ra
         if d.length_squared() > 0.0 {
             out.push(("grazing", Ray::new(p - d * size * rng.range(0.01, 1.0), d)));
         }
+        // Far origins (10 to 10,000 root sizes away), aimed at the surface.
+        let t = &tris[rng.below(tris.len())];
+        let o = c + rng.unit() * size * 10f32.powf(rng.range(1.0, 4.0));
+        out.push(("far origin", Ray::new(o, point_on(&mut rng, t) - o)));
         // Finite segments towards the surface (shadow-ray style).
         let t = &tris[rng.below(tris.len())];
         let o = far(&mut rng);
@@ -123,6 +127,31 @@ fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str, Ra
     out
 }
 
+/// The hit's `t` and barycentrics name the same point, within the ray's
+/// interval: `t` is in units of the caller's direction.
+fn on_triangle(
+    v: &linespace::format::AssetView,
+    r: &Ray,
+    h: Option<linespace::trace::Hit>,
+) -> bool {
+    let Some(h) = h else { return true };
+    let tri = &v.triangles[h.prim as usize];
+    let p = |k: usize| {
+        glam::DVec3::new(
+            tri[3 * k] as f64,
+            tri[3 * k + 1] as f64,
+            tri[3 * k + 2] as f64,
+        )
+    };
+    let (u, w) = (h.u as f64, h.v as f64);
+    let on_tri = p(0) * (1.0 - u - w) + p(1) * u + p(2) * w;
+    let on_ray = r.origin.as_dvec3() + r.dir.as_dvec3() * h.t as f64;
+    let scale = r.origin.as_dvec3().length()
+        + (r.dir.as_dvec3() * h.t as f64).length()
+        + v.header.root_size as f64;
+    h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= 1e-4 * scale
+}
+
 /// Runs the suite and asserts agreement; returns the number of rays.
 fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     let rays = ray_suite(asset, per_kind, seed);
@@ -132,12 +161,14 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     let brute = Tracer::new(v, Accel::Brute);
     let results: Vec<(Agreement, bool, bool)> = rays
         .par_iter()
-        .map(|(_, r)| {
+        .map(|(kind, r)| {
             let reference = brute.closest_hit(r).unwrap();
             let a = compare(ls.closest_hit(r).unwrap(), reference);
             let t = compare(tree.closest_hit(r).unwrap(), reference) == Agreement::Mismatch;
             let any = ls.any_hit(r).unwrap() != reference.is_some();
-            (a, t, any)
+            // Grazing hits have ill-conditioned t and barycentrics.
+            let placed = *kind == "grazing" || on_triangle(&v, r, reference);
+            (a, t || !placed, any)
         })
         .collect();
     let mut failures = Vec::new();
@@ -202,6 +233,8 @@ fn teapot_matches_brute_force() {
         5000,
         7,
     );
+    let far = scaled(&m, 1.0, Vec3::new(1e4, 2e4, -1e4));
+    check("teapot +1e4", &bake_mesh(&far, 6, 3), 5000, 11);
 }
 
 #[test]

@@ -1,0 +1,247 @@
+//! Bake, open and trace benchmarks on real meshes; prints Markdown tables.
+//!
+//! `cargo bench --bench lsbench` (all), `-- --quick` (bunny only, fewer settings).
+//! Every ratio compares numbers measured in this run on this machine.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use glam::Vec3;
+use linespace::bake::{self, human_bytes, Params};
+use linespace::format::{self, Asset};
+use linespace::mesh;
+use linespace::trace::{Accel, Ray, Tracer};
+use rayon::prelude::*;
+
+fn data(name: &str) -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(name);
+    assert!(
+        p.exists(),
+        "{} is missing (the benchmarks need ../shared/data)",
+        p.display()
+    );
+    p
+}
+
+/// Camera rays over a `w × h` image looking at the asset from the front
+/// (−z view, 40° vertical field of view, the mesh filling most of the frame).
+fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
+    let hd = a.header;
+    let lo = Vec3::from(hd.bounds_min);
+    let hi = Vec3::from(hd.bounds_max);
+    let c = (lo + hi) * 0.5;
+    let r = (hi - lo).length() * 0.5;
+    let fov = 40f32.to_radians();
+    let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 1.1);
+    let th = (fov * 0.5).tan();
+    let aspect = w as f32 / h as f32;
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
+            let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
+            out.push(Ray::new(eye, Vec3::new(sx, sy, -1.0).normalize()));
+        }
+    }
+    out
+}
+
+/// Shadow rays from the camera rays' hit points towards a point light above
+/// and to the side (segments ending at the light).
+fn shadow_rays(a: &Asset, cam: &[Ray]) -> Vec<Ray> {
+    let t = Tracer::new(a.view(), Accel::LineSpace);
+    let hd = a.header;
+    let lo = Vec3::from(hd.bounds_min);
+    let hi = Vec3::from(hd.bounds_max);
+    let light = (lo + hi) * 0.5 + Vec3::new(1.0, 1.5, 1.0) * (hi - lo).length();
+    let eps = hd.root_size * 1e-4;
+    cam.iter()
+        .filter_map(|r| {
+            let h = t.closest_hit(r).unwrap()?;
+            let p = r.origin + r.dir * h.t;
+            let d = light - p;
+            Some(Ray {
+                origin: p,
+                dir: d,
+                tmin: eps / d.length(),
+                tmax: 1.0,
+            })
+        })
+        .collect()
+}
+
+struct Rate {
+    mrays: f64,
+    hits: usize,
+}
+
+fn rate(rays: &[Ray], f: impl Fn(&Ray) -> bool + Sync, threads: bool) -> Rate {
+    let run = || -> (Duration, usize) {
+        let t = Instant::now();
+        let hits = if threads {
+            rays.par_iter().filter(|r| f(r)).count()
+        } else {
+            rays.iter().filter(|r| f(r)).count()
+        };
+        (t.elapsed(), hits)
+    };
+    run(); // warm-up
+    let mut best = Duration::MAX;
+    let mut hits = 0;
+    for _ in 0..3 {
+        let (d, h) = run();
+        best = best.min(d);
+        hits = h;
+    }
+    Rate {
+        mrays: rays.len() as f64 / best.as_secs_f64() / 1e6,
+        hits,
+    }
+}
+
+fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
+    let (bytes, r) = bake::bake(m, p, [0; 16], &mut |_| {}).unwrap();
+    let s = &r.seconds;
+    println!(
+        "| {name} | {} | {}, {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | **{:.3}** | {} | {:?} |",
+        r.kept_triangles,
+        p.n,
+        p.depth,
+        load_s,
+        s.tree,
+        s.mask_table,
+        s.line_spaces,
+        s.serialize,
+        s.total,
+        human_bytes(r.file_bytes),
+        r.nodes_per_level
+    );
+    Asset::from_bytes(&bytes).unwrap()
+}
+
+fn open_time(a: &Asset) -> (f64, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bench.lsb");
+    format::write_atomic(&path, a.bytes()).unwrap();
+    let mut times: Vec<f64> = (0..21)
+        .map(|_| {
+            let t = Instant::now();
+            let a = Asset::open(&path).unwrap();
+            std::hint::black_box(&a);
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    (times[10] * 1e3, times[20] * 1e3)
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    println!("## Bake (seconds; 2 threads)\n");
+    println!("| mesh | triangles | n, d | load | tree | mask table | line spaces | serialise | bake total | file | inner nodes per level |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let t = Instant::now();
+    let bunny = mesh::load(&data("stanford-bunny.obj")).unwrap();
+    let bunny_load = t.elapsed().as_secs_f64();
+    let mut assets = vec![];
+    let settings: &[Params] = if quick {
+        &[Params { n: 6, depth: 3 }]
+    } else {
+        &[
+            Params { n: 6, depth: 3 },
+            Params { n: 4, depth: 3 },
+            Params { n: 8, depth: 2 },
+            Params { n: 10, depth: 2 },
+        ]
+    };
+    for &p in settings {
+        assets.push((
+            format!("bunny n{} d{}", p.n, p.depth),
+            bake_row("bunny", &bunny, p, bunny_load),
+        ));
+    }
+    if !quick {
+        let t = Instant::now();
+        let dragon = mesh::load(&data("dragon_vrip.ply.gz")).unwrap();
+        let load = t.elapsed().as_secs_f64();
+        for p in [
+            Params { n: 6, depth: 3 },
+            Params { n: 4, depth: 3 },
+            Params { n: 8, depth: 2 },
+        ] {
+            let a = bake_row("dragon", &dragon, p, load);
+            if p.n == 6 {
+                assets.push(("dragon n6 d3".into(), a));
+            }
+        }
+    }
+    println!("\n## Open (mmap + validation), milliseconds\n");
+    println!("| asset | file | median | max of 21 |");
+    println!("|---|---|---|---|");
+    for (name, a) in &assets {
+        let (med, max) = open_time(a);
+        println!(
+            "| {name} | {} | {med:.3} | {max:.3} |",
+            human_bytes(a.bytes().len() as u64)
+        );
+    }
+    println!("\n## Rays (Mrays/s; camera 640×480 closest hit, shadow rays any hit)\n");
+    println!(
+        "| asset | rays | threads | line space | tree only | brute force | line space / tree |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, a) in &assets {
+        let cam = camera_rays(a, 640, 480);
+        let shadow = shadow_rays(a, &cam);
+        let v = a.view();
+        let ls = Tracer::new(v, Accel::LineSpace);
+        let tree = Tracer::new(v, Accel::Tree);
+        let brute = Tracer::new(v, Accel::Brute);
+        for (kind, rays, any) in [("camera", &cam, false), ("shadow", &shadow, true)] {
+            let q = |t: &Tracer, r: &Ray| {
+                if any {
+                    t.any_hit(r).unwrap()
+                } else {
+                    t.closest_hit(r).unwrap().is_some()
+                }
+            };
+            for threads in [false, true] {
+                let a = rate(rays, |r| q(&ls, r), threads);
+                let b = rate(rays, |r| q(&tree, r), threads);
+                assert_eq!(a.hits, b.hits, "line space and tree disagree");
+                let brute_s = if threads {
+                    "".to_string()
+                } else {
+                    // Brute force on a sample of the same rays.
+                    let sample: Vec<Ray> = rays
+                        .iter()
+                        .step_by((rays.len() / 300).max(1))
+                        .copied()
+                        .collect();
+                    let b = rate(&sample, |r| q(&brute, r), false);
+                    let l = sample.iter().filter(|r| q(&ls, r)).count();
+                    assert_eq!(
+                        l, b.hits,
+                        "line space and brute force disagree on the sample"
+                    );
+                    format!("{:.4}", b.mrays)
+                };
+                println!(
+                    "| {name} | {kind} ({}, {} hit) | {} | **{:.2}** | {:.2} | {brute_s} | {:.2} |",
+                    rays.len(),
+                    a.hits,
+                    if threads {
+                        rayon::current_num_threads()
+                    } else {
+                        1
+                    },
+                    a.mrays,
+                    b.mrays,
+                    a.mrays / b.mrays
+                );
+            }
+        }
+    }
+}
