@@ -1,0 +1,220 @@
+//! The command-line tools, run as a user runs them.
+
+mod common;
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use linespace::mesh::generate;
+
+const LSBAKE: &str = env!("CARGO_BIN_EXE_lsbake");
+const LSRENDER: &str = env!("CARGO_BIN_EXE_lsrender");
+const KNOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/meshes/torus-knot.obj");
+
+fn run(cmd: &str, args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(cmd)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// The bundled mesh is exactly what the generator makes (`LINESPACE_BLESS=1`
+/// rewrites it).
+#[test]
+fn bundled_mesh_is_generated() {
+    let obj = generate::to_obj(&generate::torus_knot(2, 3, 128, 12));
+    if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
+        std::fs::write(KNOT, &obj).unwrap();
+    }
+    assert_eq!(
+        std::fs::read_to_string(KNOT).unwrap(),
+        obj,
+        "scenes/meshes/torus-knot.obj is stale"
+    );
+}
+
+#[test]
+fn bake_info_verify_and_rays() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("knot.lsb");
+    let o = run(
+        LSBAKE,
+        &[
+            KNOT,
+            "-o",
+            out.to_str().unwrap(),
+            "-n",
+            "5",
+            "-d",
+            "2",
+            "--json",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["report"]["params"]["n"], 5);
+    assert_eq!(j["report"]["kept_triangles"], 3072);
+    let o = run(LSBAKE, &["info", out.to_str().unwrap()], "");
+    assert!(
+        o.status.success() && text(&o.stdout).contains("n, depth      5, 2"),
+        "{}",
+        text(&o.stdout)
+    );
+    let o = run(LSBAKE, &["verify", out.to_str().unwrap()], "");
+    assert!(
+        o.status.success() && text(&o.stdout).contains(": ok"),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+
+    // Rays: every accelerator prints the same answers.
+    let rays: String = (0..50)
+        .map(|i| {
+            format!(
+                "{} {} 6 0 0 -1\n# comment\n\n",
+                (i as f32 - 25.0) * 0.1,
+                (i % 7) as f32 * 0.2 - 0.6
+            )
+        })
+        .collect();
+    let answers: Vec<String> = ["linespace", "tree", "brute"]
+        .iter()
+        .map(|a| {
+            let o = run(
+                LSRENDER,
+                &["rays", out.to_str().unwrap(), "--accel", a],
+                &rays,
+            );
+            assert!(o.status.success(), "{}", text(&o.stderr));
+            text(&o.stdout)
+        })
+        .collect();
+    assert_eq!(answers[0], answers[2]);
+    assert_eq!(answers[1], answers[2]);
+    assert_eq!(answers[0].lines().count(), 50);
+    let hits = answers[0].lines().filter(|l| *l != "miss").count();
+    assert!(hits > 5 && hits < 50, "{}", answers[0]);
+    let o = run(
+        LSRENDER,
+        &["rays", out.to_str().unwrap(), "--any-hit"],
+        &rays,
+    );
+    let any: Vec<bool> = text(&o.stdout).lines().map(|l| l == "hit").collect();
+    let closest: Vec<bool> = answers[0].lines().map(|l| l != "miss").collect();
+    assert_eq!(any, closest);
+}
+
+#[test]
+fn bad_input_gives_clear_errors_and_no_output_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.obj");
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n").unwrap();
+    let out = dir.path().join("bad.lsb");
+    let o = run(
+        LSBAKE,
+        &[bad.to_str().unwrap(), "-o", out.to_str().unwrap()],
+        "",
+    );
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("bad.obj:4"), "{}", text(&o.stderr));
+    assert!(!out.exists());
+    // Parameters out of range are refused before any work.
+    let o = run(LSBAKE, &[KNOT, "-o", out.to_str().unwrap(), "-n", "1"], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("n = 1"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run(
+        LSBAKE,
+        &[KNOT, "-o", out.to_str().unwrap(), "-n", "16", "-d", "6"],
+        "",
+    );
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("exceeds"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(!out.exists());
+    // Only degenerate triangles.
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();
+    let o = run(
+        LSBAKE,
+        &[bad.to_str().unwrap(), "-o", out.to_str().unwrap()],
+        "",
+    );
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("no usable triangle"),
+        "{}",
+        text(&o.stderr)
+    );
+    // A file that is not an asset, and a truncated one.
+    let o = run(LSBAKE, &["info", KNOT], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("not a linespace asset"),
+        "{}",
+        text(&o.stderr)
+    );
+    let good = dir.path().join("good.lsb");
+    assert!(run(LSBAKE, &[KNOT, "-o", good.to_str().unwrap(), "-q"], "")
+        .status
+        .success());
+    let bytes = std::fs::read(&good).unwrap();
+    std::fs::write(&out, &bytes[..bytes.len() / 2]).unwrap();
+    let o = run(LSBAKE, &["verify", out.to_str().unwrap()], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("truncated"),
+        "{}",
+        text(&o.stderr)
+    );
+    // Malformed and invalid rays name their line.
+    let o = run(
+        LSRENDER,
+        &["rays", good.to_str().unwrap()],
+        "0 0 5 0 0 -1\n0 0 5 0 0\n",
+    );
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("stdin:2"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run(
+        LSRENDER,
+        &["rays", good.to_str().unwrap()],
+        "0 0 5 0 0 -1\n\n0 0 5 0 0 0\n",
+    );
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("stdin:3: ray direction is zero"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run(
+        LSRENDER,
+        &["rays", good.to_str().unwrap()],
+        "nan 0 5 0 0 -1\n",
+    );
+    assert!(
+        !o.status.success()
+            && text(&o.stderr).contains("stdin:1: ray origin or direction is not finite"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(Path::new(&good).exists());
+}
