@@ -26,7 +26,8 @@ fn data(name: &str) -> PathBuf {
 }
 
 /// Camera rays over a `w × h` image looking at the asset from the front
-/// (−z view, 40° vertical field of view, the mesh filling most of the frame).
+/// (−z view, 40° vertical field of view, the bounds' sphere a little taller
+/// than the frame).
 fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
     let hd = a.header;
     let lo = Vec3::from(hd.bounds_min);
@@ -34,7 +35,7 @@ fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
     let c = (lo + hi) * 0.5;
     let r = (hi - lo).length() * 0.5;
     let fov = 40f32.to_radians();
-    let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 1.1);
+    let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 0.8);
     let th = (fov * 0.5).tan();
     let aspect = w as f32 / h as f32;
     let mut out = Vec::with_capacity((w * h) as usize);
@@ -48,14 +49,15 @@ fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
     out
 }
 
-/// Shadow rays from the camera rays' hit points towards a point light above
-/// and to the side (segments ending at the light).
+/// Shadow rays from the camera rays' hit points towards a point light above,
+/// left and behind the mesh, so that many are blocked (segments ending at the
+/// light).
 fn shadow_rays(a: &Asset, cam: &[Ray]) -> Vec<Ray> {
     let t = Tracer::new(a.view(), Accel::LineSpace);
     let hd = a.header;
     let lo = Vec3::from(hd.bounds_min);
     let hi = Vec3::from(hd.bounds_max);
-    let light = (lo + hi) * 0.5 + Vec3::new(1.0, 1.5, 1.0) * (hi - lo).length();
+    let light = (lo + hi) * 0.5 + Vec3::new(-1.0, 2.0, -0.5) * (hi - lo).length();
     let eps = hd.root_size * 1e-4;
     cam.iter()
         .filter_map(|r| {

@@ -410,7 +410,7 @@ fn check_params(h: &Header) -> Result<(), String> {
         .chain(&h.bounds_max)
         .all(|x| x.is_finite())
         && h.frame_offset.iter().all(|x| x.is_finite());
-    if !finite || !(h.root_size.is_finite() && h.root_size > 0.0) {
+    if !(finite && h.root_size.is_finite() && h.root_size > 0.0) {
         return Err("root box or bounds are not finite".into());
     }
     if h.flags != 0 {

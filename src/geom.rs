@@ -52,7 +52,7 @@ impl Prepared {
         let dir = dir
             * pow2_normal((-e / 2).clamp(-126, 127))
             * pow2_normal((-e - (-e / 2)).clamp(-126, 127));
-        let t_scale = 2f64.powi(-e);
+        let t_scale = f64::from_bits(((1023 - e) as u64) << 52); // 2^-e, exact
         let a = dir.abs();
         let kz = if a.x >= a.y && a.x >= a.z {
             0
@@ -160,12 +160,6 @@ fn exponent(m: f32) -> i32 {
     }
 }
 
-/// `2^e` as f32 for -149 <= e <= 127 (computed exactly in two steps).
-fn pow2(e: i32) -> f32 {
-    let half = e / 2;
-    pow2_normal(half) * pow2_normal(e - half)
-}
-
 fn pow2_normal(e: i32) -> f32 {
     debug_assert!((-126..=127).contains(&e));
     f32::from_bits(((e + 127) as u32) << 23)
@@ -239,7 +233,10 @@ mod tests {
             f32::MAX,
         ] {
             let e = exponent(m);
-            assert!(pow2(e) <= m && (e == 127 || m < pow2(e + 1)), "{m} {e}");
+            assert!(
+                2f64.powi(e) <= m as f64 && (m as f64) < 2f64.powi(e + 1),
+                "{m} {e}"
+            );
             let r = Prepared::new(Vec3::ZERO, Vec3::new(0.0, -m, m * 0.25)).unwrap();
             assert!((1.0..2.0).contains(&-r.dir.y), "{m} {:?}", r.dir);
             assert_eq!(r.dir.y as f64 / r.t_scale, -m as f64);

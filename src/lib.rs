@@ -6,6 +6,9 @@
 //! answers ray queries against it exactly; [`verify`] re-checks a file deeply.
 //! [`geom`] holds the triangle tests all of them share.
 
+// `!(a <= b)` is how this crate says "not ordered, or NaN": deliberate.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bake;
 pub mod format;
 pub mod geom;

@@ -72,23 +72,28 @@ pub const fn face_axes(a: usize) -> (usize, usize) {
     ((a + 1) % 3, (a + 2) % 3)
 }
 
-/// Patch index of a point given in cell units on a face of axis `a`, or `None`
-/// when the point is within `margin` (patch units) of a patch border or outside
-/// the face: such a lookup cannot be trusted and the caller treats the shaft as
-/// filled, which is always correct.
+/// Patch index of a point on a face of axis `a`, given by its coordinates in
+/// cell units (`coord(k)` for axis `k`), or `None` when the point is within
+/// `margin` (patch units) of a patch border or outside the face: such a lookup
+/// cannot be trusted and the caller treats the shaft as filled, which is
+/// always correct.
 #[inline(always)]
-pub fn patch_of(n: u32, a: usize, p: [f32; 3], margin: f32) -> Option<usize> {
+pub fn patch_of(n: u32, a: usize, coord: impl Fn(usize) -> f32, margin: f32) -> Option<usize> {
     let (ua, va) = face_axes(a);
-    let i = cell_coord(n, p[ua], margin)?;
-    let j = cell_coord(n, p[va], margin)?;
+    let i = cell_coord(n, coord(ua), margin)?;
+    let j = cell_coord(n, coord(va), margin)?;
     Some(i + n as usize * j)
 }
 
 #[inline(always)]
 fn cell_coord(n: u32, x: f32, margin: f32) -> Option<usize> {
-    let i = x.floor();
-    let f = x - i;
-    if f >= margin && f <= 1.0 - margin && i >= 0.0 && i < n as f32 {
+    // Negative (and NaN) coordinates fail here, so truncation below is floor.
+    if !(x >= 0.0) {
+        return None;
+    }
+    let i = x as u32;
+    let f = x - i as f32;
+    if f >= margin && f <= 1.0 - margin && i < n {
         Some(i as usize)
     } else {
         None
@@ -262,7 +267,7 @@ impl AxisIntervals {
 /// The end of face `f` along axis `k`, for patch coordinate `i` along `k`.
 fn end_of(n: usize, f: usize, k: usize, i: usize) -> End {
     if f / 2 == k {
-        End::Plane(if f % 2 == 0 { 0.0 } else { n as f64 })
+        End::Plane(if f.is_multiple_of(2) { 0.0 } else { n as f64 })
     } else {
         End::Patch(i)
     }

@@ -112,15 +112,36 @@ struct Frame {
     /// `t` at the node's low boundary per axis.
     base: [f32; 3],
     idx: [i32; 3],
+    /// `t` of the next boundary crossing per axis.
+    next: [f32; 3],
     t_cur: f32,
     t_end: f32,
+}
+
+/// The last triangles a ray tested (a small ring; `u32::MAX` is empty).
+struct Mailbox {
+    ids: [u32; 8],
+    next: usize,
+}
+
+impl Mailbox {
+    /// Whether `prim` was tested recently; records it if not.
+    #[inline(always)]
+    fn seen(&mut self, prim: u32) -> bool {
+        if self.ids.contains(&prim) {
+            return true;
+        }
+        self.ids[self.next & 7] = prim;
+        self.next += 1;
+        false
+    }
 }
 
 /// Per-ray stepping constants.
 struct Walk {
     pos: [bool; 3],
     step: [i32; 3],
-    /// Per level, per axis: `t` per cell, and its reciprocal.
+    /// Per level, per axis: `t` per cell, and cells per unit `t`.
     scale: [[f32; 3]; MAX_DEPTH as usize],
     inv_scale: [[f32; 3]; MAX_DEPTH as usize],
     /// Per level: lookup margin in patch units.
@@ -184,12 +205,16 @@ impl<'a> Tracer<'a> {
     }
 
     /// Tests a leaf's triangles, keeping the closest hit (ties: lowest index).
+    /// Triangles span several leaves; `mail` remembers the last few tested so
+    /// that a ray does not test one twice in a row of cells (a repeat test
+    /// could not change the answer: `tmax` only shrinks).
     #[inline(always)]
     fn leaf<const ANY: bool>(
         &self,
         leaf: usize,
         s: &Setup,
         best: &mut Option<(f32, u32, f32, f32)>,
+        mail: &mut Mailbox,
     ) -> bool {
         let v = &self.view;
         let (a, b) = (
@@ -197,6 +222,9 @@ impl<'a> Tracer<'a> {
             v.leaf_offsets[leaf + 1] as usize,
         );
         for &prim in &v.leaf_tris[a..b] {
+            if mail.seen(prim) {
+                continue;
+            }
             let tmax = best.map_or(s.tmax, |b| b.0);
             if let Some((t, u, w)) = s.pr.intersect(&v.triangles[prim as usize], s.tmin, tmax) {
                 if ANY {
@@ -214,6 +242,8 @@ impl<'a> Tracer<'a> {
     /// Whether the line space of `node` may hold geometry on the chord that
     /// enters at `t_near` through a face of axis `a_in` and leaves at `t_far`
     /// through a face of axis `a_out` (`base`: the node's boundary `t`s).
+    /// Moving towards +axis, a ray enters through the low face and leaves
+    /// through the high one; the two faces always differ.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn shaft_filled(
@@ -228,27 +258,19 @@ impl<'a> Tracer<'a> {
         a_out: usize,
     ) -> bool {
         let n = self.n;
-        let coords =
-            |t: f32| -> [f32; 3] { std::array::from_fn(|k| (t - base[k]) * w.inv_scale[level][k]) };
+        let inv = &w.inv_scale[level];
         let m = w.margin[level];
-        let Some(pa) = patch_of(n, a_in, coords(t_near), m) else {
+        let Some(pa) = patch_of(n, a_in, |k| (t_near - base[k]) * inv[k], m) else {
             return true;
         };
-        let Some(pb) = patch_of(n, a_out, coords(t_far), m) else {
+        let Some(pb) = patch_of(n, a_out, |k| (t_far - base[k]) * inv[k], m) else {
             return true;
         };
-        // Moving towards +axis, a ray enters through the low face and leaves
-        // through the high one.
         let fa = 2 * a_in + (!w.pos[a_in]) as usize;
         let fb = 2 * a_out + w.pos[a_out] as usize;
-        if fa == fb {
-            return true;
-        }
         let s = shaft_index(n, fa, pa, fb, pb);
-        bit(
-            &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws],
-            s,
-        )
+        let words = &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws];
+        bit(words, s)
     }
 
     fn walk<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
@@ -293,14 +315,15 @@ impl<'a> Tracer<'a> {
             margin: [0.0; MAX_DEPTH as usize],
             slack: 0.0,
         };
-        let mut cell = cell0;
+        let cells_per_t: [f32; 3] = std::array::from_fn(|k| dir[k] / cell0);
+        let mut div = 1.0f32;
         for l in 0..self.depth {
             for k in 0..3 {
-                w.scale[l][k] = cell * inv[k];
-                w.inv_scale[l][k] = dir[k] / cell;
+                w.scale[l][k] = cell0 * inv[k] / div;
+                w.inv_scale[l][k] = cells_per_t[k] * div;
             }
-            w.margin[l] = PATCH_SHRINK as f32 + LOOKUP_ERROR * self.root_size / cell;
-            cell /= nf;
+            w.margin[l] = PATCH_SHRINK as f32 + LOOKUP_ERROR * self.root_size * div / cell0;
+            div *= nf;
         }
         // Root frame.
         let base0: [f32; 3] = ((root_min - origin) * inv).into();
@@ -333,15 +356,17 @@ impl<'a> Tracer<'a> {
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
+        let mut mail = Mailbox {
+            ids: [u32::MAX; 8],
+            next: 0,
+        };
         let nn = n as i32;
         loop {
             let f = &mut stack[sp];
             if best_t + w.slack < f.t_cur {
                 return best;
             }
-            let sc = &w.scale[sp];
-            let tn: [f32; 3] =
-                std::array::from_fn(|k| f.base[k] + (f.idx[k] + w.pos[k] as i32) as f32 * sc[k]);
+            let tn = f.next;
             let axis = if tn[0] < tn[1] {
                 if tn[0] < tn[2] {
                     0
@@ -357,12 +382,13 @@ impl<'a> Tracer<'a> {
             let idx = f.idx;
             let t_in = f.t_cur;
             let node = f.node;
-            let base = f.base;
             let f_end = f.t_end;
+            // Advance this frame past the cell before visiting it.
+            let sc = &w.scale[sp];
             f.idx[axis] += w.step[axis];
+            f.next[axis] = f.base[axis] + (f.idx[axis] + w.pos[axis] as i32) as f32 * sc[axis];
             f.t_cur = t_exit;
-            let exhausted = f.idx[axis] < 0 || f.idx[axis] >= nn || t_exit > f.t_end;
-            // Visit the current cell.
+            let exhausted = f.idx[axis] as u32 >= n || t_exit > f_end;
             let lin = (idx[0] + nn * (idx[1] + nn * idx[2])) as usize;
             let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
             let b = 1u32 << (lin & 31);
@@ -372,7 +398,7 @@ impl<'a> Tracer<'a> {
                     + word.rank
                     + (word.bits & (b - 1)).count_ones();
                 if sp + 1 == self.depth {
-                    if self.leaf::<ANY>(child as usize, s, &mut best) {
+                    if self.leaf::<ANY>(child as usize, s, &mut best, &mut mail) {
                         return best;
                     }
                     if let Some(b) = best {
@@ -381,10 +407,11 @@ impl<'a> Tracer<'a> {
                 } else {
                     // The child's chord: it enters where the last per-axis entry
                     // boundary lies and leaves at this cell's exit.
+                    let base = stack[sp].base;
                     let cbase: [f32; 3] = std::array::from_fn(|k| base[k] + idx[k] as f32 * sc[k]);
                     let (mut c_near, mut c_in) = (f32::NEG_INFINITY, 0);
                     for k in 0..3 {
-                        let e = base[k] + (idx[k] + !w.pos[k] as i32) as f32 * sc[k];
+                        let e = if w.pos[k] { cbase[k] } else { cbase[k] + sc[k] };
                         if e > c_near {
                             (c_near, c_in) = (e, k);
                         }
@@ -406,7 +433,7 @@ impl<'a> Tracer<'a> {
                     }
                     sp -= 1;
                     let f = &stack[sp];
-                    if f.idx.iter().all(|&i| i >= 0 && i < nn) && f.t_cur <= f.t_end {
+                    if f.idx.iter().all(|&i| (i as u32) < n) && f.t_cur <= f.t_end {
                         break;
                     }
                 }
@@ -414,7 +441,9 @@ impl<'a> Tracer<'a> {
         }
     }
 
-    /// A node's frame with its entry cell at `t_start`.
+    /// A node's frame with its entry cell at `t_start` (cell coordinates are
+    /// truncated, not floored: after clamping to the node the two agree).
+    #[inline(always)]
     fn frame(
         &self,
         w: &Walk,
@@ -425,14 +454,15 @@ impl<'a> Tracer<'a> {
         t_end: f32,
     ) -> Frame {
         let last = self.n as i32 - 1;
-        let idx = std::array::from_fn(|k| {
-            let u = (t_start - base[k]) * w.inv_scale[level][k];
-            (u.floor() as i32).clamp(0, last)
+        let idx: [i32; 3] = std::array::from_fn(|k| {
+            (((t_start - base[k]) * w.inv_scale[level][k]) as i32).clamp(0, last)
         });
+        let sc = &w.scale[level];
         Frame {
             node,
             base,
             idx,
+            next: std::array::from_fn(|k| base[k] + (idx[k] + w.pos[k] as i32) as f32 * sc[k]),
             t_cur: t_start,
             t_end,
         }

@@ -20,7 +20,7 @@ fn patch_corners(n: u32, f: usize, p: usize) -> [DVec3; 4] {
         .into_iter()
         .enumerate()
     {
-        out[k][a] = if f % 2 == 0 { 0.0 } else { n as f64 };
+        out[k][a] = if f.is_multiple_of(2) { 0.0 } else { n as f64 };
         out[k][ua] = i + du;
         out[k][va] = j + dv;
     }

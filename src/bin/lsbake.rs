@@ -1,5 +1,7 @@
 //! `lsbake`: bake a mesh into a `.lsb` asset; inspect or verify one.
 
+use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -66,7 +68,7 @@ fn main() -> ExitCode {
         Some(Command::Verify { file }) => verify_file(&file),
         None => run_bake(cli.bake),
     };
-    match result {
+    match result.and_then(|out| emit(&out)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("lsbake: error: {e:#}");
@@ -89,7 +91,8 @@ fn default_output(mesh: &Path) -> PathBuf {
     mesh.with_file_name(format!("{stem}.lsb"))
 }
 
-fn run_bake(a: BakeArgs) -> Result<()> {
+fn run_bake(a: BakeArgs) -> Result<String> {
+    let mut o = String::new();
     let mesh_path = a.mesh.expect("clap requires the mesh");
     let params = Params {
         n: a.n,
@@ -129,44 +132,47 @@ fn run_bake(a: BakeArgs) -> Result<()> {
             "load_seconds": load_s,
             "report": report,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-        return Ok(());
+        return Ok(serde_json::to_string_pretty(&v)? + "\n");
     }
     let r = &report;
-    println!("{} -> {}", mesh_path.display(), out.display());
-    println!(
+    writeln!(o, "{} -> {}", mesh_path.display(), out.display())?;
+    writeln!(
+        o,
         "  triangles   {} ({} kept, {} degenerate and {} non-finite dropped)",
         r.source_triangles, r.kept_triangles, r.dropped_degenerate, r.dropped_nonfinite
-    );
-    println!("  n, depth    {}, {}", r.params.n, r.params.depth);
+    )?;
+    writeln!(o, "  n, depth    {}, {}", r.params.n, r.params.depth)?;
     for (l, (c, f)) in r
         .nodes_per_level
         .iter()
         .zip(&r.filled_shaft_ratio)
         .enumerate()
     {
-        println!(
+        writeln!(
+            o,
             "  level {l}     {c:>8} inner nodes, {:>5.1}% of shafts filled",
             f * 100.0
-        );
+        )?;
     }
-    println!(
+    writeln!(
+        o,
         "  leaves      {} ({} triangle references)",
         r.leaves, r.leaf_refs
-    );
+    )?;
     for (name, b) in &r.section_bytes {
-        println!("  {name:<12}{:>12}", human_bytes(*b));
+        writeln!(o, "  {name:<12}{:>12}", human_bytes(*b))?;
     }
-    println!("  file        {:>12}", human_bytes(r.file_bytes));
+    writeln!(o, "  file        {:>12}", human_bytes(r.file_bytes))?;
     let s = &r.seconds;
-    println!(
+    writeln!(o,
         "  seconds     load {load_s:.3}, prepare {:.3}, tree {:.3}, mask table {:.3}, line spaces {:.3}, serialise {:.3}; bake total {:.3}",
         s.prepare, s.tree, s.mask_table, s.line_spaces, s.serialize, s.total
-    );
-    Ok(())
+    )?;
+    Ok(o)
 }
 
-fn info(file: &Path, json: bool) -> Result<()> {
+fn info(file: &Path, json: bool) -> Result<String> {
+    let mut o = String::new();
     let t = Instant::now();
     let asset = Asset::open(file)?;
     let open_s = t.elapsed().as_secs_f64();
@@ -193,44 +199,63 @@ fn info(file: &Path, json: bool) -> Result<()> {
             "file_bytes": asset.bytes().len(),
             "open_seconds": open_s,
         });
-        println!("{}", serde_json::to_string_pretty(&j)?);
-        return Ok(());
+        return Ok(serde_json::to_string_pretty(&j)? + "\n");
     }
-    println!(
+    writeln!(
+        o,
         "{}: linespace asset, format {}.{}",
         file.display(),
         h.version_major,
         h.version_minor
-    );
-    println!("  n, depth      {}, {}", h.n, h.depth);
-    println!("  root          min {:?}, size {}", h.root_min, h.root_size);
-    println!("  bounds        {:?} .. {:?}", h.bounds_min, h.bounds_max);
-    println!("  frame offset  {:?}", h.frame_offset);
-    println!("  source hash   {}", hex(&h.source_hash));
-    println!("  triangles     {}", h.triangle_count);
-    println!("  inner nodes   {} per level {levels:?}", h.inner_nodes);
-    println!(
+    )?;
+    writeln!(o, "  n, depth      {}, {}", h.n, h.depth)?;
+    writeln!(
+        o,
+        "  root          min {:?}, size {}",
+        h.root_min, h.root_size
+    )?;
+    writeln!(
+        o,
+        "  bounds        {:?} .. {:?}",
+        h.bounds_min, h.bounds_max
+    )?;
+    writeln!(o, "  frame offset  {:?}", h.frame_offset)?;
+    writeln!(o, "  source hash   {}", hex(&h.source_hash))?;
+    writeln!(o, "  triangles     {}", h.triangle_count)?;
+    writeln!(o, "  inner nodes   {} per level {levels:?}", h.inner_nodes)?;
+    writeln!(
+        o,
         "  leaves        {} ({} triangle references)",
         h.leaves, h.leaf_refs
-    );
+    )?;
     for (name, b) in sections {
-        println!("  {name:<14}{:>12}", human_bytes(b));
+        writeln!(o, "  {name:<14}{:>12}", human_bytes(b))?;
     }
-    println!(
+    writeln!(
+        o,
         "  file          {:>12}",
         human_bytes(asset.bytes().len() as u64)
-    );
-    println!("  opened in     {:.3} ms", open_s * 1e3);
-    Ok(())
+    )?;
+    writeln!(o, "  opened in     {:.3} ms", open_s * 1e3)?;
+    Ok(o)
 }
 
-fn verify_file(file: &Path) -> Result<()> {
+fn verify_file(file: &Path) -> Result<String> {
     let asset = Asset::open(file)?;
     let checks = verify::verify(&asset).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    println!("{}: ok ({checks})", file.display());
-    Ok(())
+    Ok(format!("{}: ok ({checks})\n", file.display()))
 }
 
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
+/// The source hash as the usual XXH3-128 hex string (it is stored little-endian).
+fn hex(b: &[u8; 16]) -> String {
+    format!("{:032x}", u128::from_le_bytes(*b))
+}
+
+/// Writes the command's output; a closed pipe (`lsbake info x.lsb | head`) is
+/// not an error.
+fn emit(out: &str) -> Result<()> {
+    match std::io::stdout().lock().write_all(out.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
