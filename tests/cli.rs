@@ -152,6 +152,17 @@ fn bad_input_gives_clear_errors_and_no_output_file() {
         "{}",
         text(&o.stderr)
     );
+    // A setting whose memory estimate exceeds the machine is refused up front.
+    let o = run(
+        LSBAKE,
+        &[KNOT, "-o", out.to_str().unwrap(), "-n", "16", "-d", "5"],
+        "",
+    );
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("needs about") && err.contains("available"),
+        "{err}"
+    );
     assert!(!out.exists());
     // Only degenerate triangles.
     std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();
