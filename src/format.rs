@@ -311,7 +311,7 @@ impl Asset {
             let data = rkyv::access::<ArchivedAssetData, rancor::Error>(archive)
                 .map_err(|e| corrupt(format!("archive: {e}")))?;
             let view = asset.view_of(data);
-            let actual = view.section_ranges(asset.bytes().as_ptr());
+            let actual = sections_of(data, asset.bytes().as_ptr());
             for ((name, want), got) in SECTION_NAMES.iter().zip(header.sections).zip(actual) {
                 if want != got {
                     return Err(corrupt(format!(
@@ -381,6 +381,25 @@ impl Asset {
     }
 }
 
+/// Byte ranges of the six section arrays, relative to `file_start` (the
+/// address the file's first byte has, or would have).
+fn sections_of(data: &ArchivedAssetData, file_start: *const u8) -> [Section; 6] {
+    fn sec<T>(s: &[T], start: *const u8) -> Section {
+        Section {
+            offset: (s.as_ptr() as usize).wrapping_sub(start as usize) as u64,
+            len: std::mem::size_of_val(s) as u64,
+        }
+    }
+    [
+        sec(data.children.as_slice(), file_start),
+        sec(data.occupancy.as_slice(), file_start),
+        sec(data.shafts.as_slice(), file_start),
+        sec(data.leaf_offsets.as_slice(), file_start),
+        sec(data.leaf_tris.as_slice(), file_start),
+        sec(data.triangles.as_slice(), file_start),
+    ]
+}
+
 fn check_params(h: &Header) -> Result<(), String> {
     if h.header_size as usize != HEADER_SIZE {
         return Err(format!(
@@ -420,24 +439,6 @@ fn check_params(h: &Header) -> Result<(), String> {
 }
 
 impl<'a> AssetView<'a> {
-    /// Byte ranges of the six section arrays, relative to `file_start`.
-    pub fn section_ranges(&self, file_start: *const u8) -> [Section; 6] {
-        fn sec<T>(s: &[T], start: *const u8) -> Section {
-            Section {
-                offset: (s.as_ptr() as usize - start as usize) as u64,
-                len: std::mem::size_of_val(s) as u64,
-            }
-        }
-        [
-            sec(self.children, file_start),
-            sec(self.occupancy, file_start),
-            sec(self.shafts, file_start),
-            sec(self.leaf_offsets, file_start),
-            sec(self.leaf_tris, file_start),
-            sec(self.triangles, file_start),
-        ]
-    }
-
     /// Every index in range and every count consistent with the header, so the
     /// tracer can index without further checks failing.
     fn check_indices(&self) -> Result<(), String> {
@@ -586,37 +587,12 @@ pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, Stri
     header.inner_nodes = data.children.len() as u32;
     header.leaves = data.leaf_offsets.len().saturating_sub(1) as u32;
     header.leaf_refs = data.leaf_tris.len() as u32;
-    // Section offsets from the archived arrays' positions.
+    // Section offsets from the archived arrays' positions, computed by the
+    // same function `open` checks them with.
     // SAFETY: `archive` was produced by rkyv from `data` just now.
     let archived = unsafe { rkyv::access_unchecked::<ArchivedAssetData>(&archive) };
-    let base = archive.as_ptr() as usize;
-    let sec = |p: *const u8, bytes: usize| Section {
-        offset: (p as usize - base + HEADER_SIZE) as u64,
-        len: bytes as u64,
-    };
-    header.sections = [
-        sec(
-            archived.children.as_ptr().cast(),
-            archived.children.len() * 4,
-        ),
-        sec(
-            archived.occupancy.as_ptr().cast(),
-            archived.occupancy.len() * 8,
-        ),
-        sec(archived.shafts.as_ptr().cast(), archived.shafts.len() * 4),
-        sec(
-            archived.leaf_offsets.as_ptr().cast(),
-            archived.leaf_offsets.len() * 4,
-        ),
-        sec(
-            archived.leaf_tris.as_ptr().cast(),
-            archived.leaf_tris.len() * 4,
-        ),
-        sec(
-            archived.triangles.as_ptr().cast(),
-            archived.triangles.len() * 36,
-        ),
-    ];
+    let start = archive.as_ptr().wrapping_sub(HEADER_SIZE);
+    header.sections = sections_of(archived, start);
     header.header_hash = header.hash();
     let mut out = Vec::with_capacity(HEADER_SIZE + archive.len());
     out.extend_from_slice(bytemuck::bytes_of(&header));

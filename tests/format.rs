@@ -10,14 +10,7 @@ use linespace::rays::{parse_ray, RayLine};
 use linespace::trace::{Accel, Ray, Tracer};
 
 fn small_asset_bytes() -> Vec<u8> {
-    let (bytes, _) = linespace::bake::bake(
-        &generate::icosphere(1),
-        linespace::bake::Params { n: 2, depth: 2 },
-        [7; 16],
-        &mut |_| {},
-    )
-    .unwrap();
-    bytes
+    bake_bytes(&generate::icosphere(1), 2, 2)
 }
 
 /// Traces a few rays; a file that opened must never make the tracer panic.
@@ -73,7 +66,7 @@ fn every_truncation_is_an_error() {
 #[test]
 fn bit_flips_give_an_error_or_a_valid_file() {
     let bytes = small_asset_bytes();
-    let (mut errors, mut valid, mut deep_fail) = (0, 0, 0);
+    let (mut errors, mut valid, mut caught_by_verify) = (0, 0, 0);
     for byte in 0..bytes.len() {
         for b in 0..8 {
             let mut f = bytes.clone();
@@ -83,16 +76,25 @@ fn bit_flips_give_an_error_or_a_valid_file() {
                 Ok(a) => {
                     valid += 1;
                     smoke(&a);
-                    // Flips that open are caught by the archive checksum.
-                    if byte >= format::HEADER_SIZE && linespace::verify::verify(&a).is_err() {
-                        deep_fail += 1;
-                    }
+                    assert!(
+                        byte >= format::HEADER_SIZE,
+                        "a flip of header bit {byte}.{b} opened"
+                    );
+                    // What opens is caught by the archive checksum.
+                    assert!(
+                        linespace::verify::verify(&a).is_err(),
+                        "verify missed a flip of bit {byte}.{b}"
+                    );
+                    caught_by_verify += 1;
                 }
             }
         }
     }
-    eprintln!("{} bit flips: {errors} rejected at open, {valid} opened ({deep_fail} of those rejected by verify)", bytes.len() * 8);
-    assert!(errors > 0);
+    eprintln!(
+        "{} bit flips: {errors} rejected at open, {valid} opened, all {caught_by_verify} of those rejected by verify",
+        bytes.len() * 8
+    );
+    assert!(errors > 0 && valid > 0);
 }
 
 #[test]
@@ -118,13 +120,7 @@ const GOLDEN_RAYS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golde
 #[test]
 fn golden_file_keeps_loading() {
     if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
-        let (bytes, _) = linespace::bake::bake(
-            &generate::icosphere(2),
-            linespace::bake::Params { n: 3, depth: 2 },
-            [0; 16],
-            &mut |_| {},
-        )
-        .unwrap();
+        let bytes = bake_bytes(&generate::icosphere(2), 3, 2);
         format::write_atomic(std::path::Path::new(GOLDEN), &bytes).unwrap();
         let a = Asset::from_bytes(&bytes).unwrap();
         let t = Tracer::new(a.view(), Accel::Brute);

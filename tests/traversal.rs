@@ -159,12 +159,12 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     let ls = Tracer::new(v, Accel::LineSpace);
     let tree = Tracer::new(v, Accel::Tree);
     let brute = Tracer::new(v, Accel::Brute);
-    let results: Vec<(Agreement, bool, bool)> = rays
+    let results: Vec<(bool, bool, bool)> = rays
         .par_iter()
         .map(|(kind, r)| {
             let reference = brute.closest_hit(r).unwrap();
-            let a = compare(ls.closest_hit(r).unwrap(), reference);
-            let t = compare(tree.closest_hit(r).unwrap(), reference) == Agreement::Mismatch;
+            let a = !same_hit(ls.closest_hit(r).unwrap(), reference);
+            let t = !same_hit(tree.closest_hit(r).unwrap(), reference);
             let any = ls.any_hit(r).unwrap() != reference.is_some();
             // Grazing hits have ill-conditioned t and barycentrics.
             let placed = *kind == "grazing" || on_triangle(&v, r, reference);
@@ -172,12 +172,8 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
         })
         .collect();
     let mut failures = Vec::new();
-    let mut ties = 0;
     for ((kind, r), (a, t, any)) in rays.iter().zip(&results) {
-        if *a == Agreement::Tie {
-            ties += 1;
-        }
-        if *a == Agreement::Mismatch || *t || *any {
+        if *a || *t || *any {
             failures.push(format!(
                 "{kind}: {r:?}: linespace {:?} tree {:?} brute {:?} any {}",
                 ls.closest_hit(r).unwrap(),
@@ -188,12 +184,7 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
         }
     }
     let hits = results.len();
-    eprintln!(
-        "{name}: {} rays, {} ties, {} failures",
-        rays.len(),
-        ties,
-        failures.len()
-    );
+    eprintln!("{name}: {} rays, {} failures", rays.len(), failures.len());
     assert!(
         failures.is_empty(),
         "{name}: {} of {} rays disagree with brute force:\n{}",

@@ -33,9 +33,14 @@ pub fn real_mesh(name: &str) -> Option<TriMesh> {
     Some(mesh::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}")))
 }
 
+pub fn bake_bytes(m: &TriMesh, n: u32, depth: u32) -> Vec<u8> {
+    bake::bake(m, Params { n, depth }, [0; 16], &mut |_| {})
+        .expect("bake")
+        .0
+}
+
 pub fn bake_mesh(m: &TriMesh, n: u32, depth: u32) -> Asset {
-    let (bytes, _) = bake::bake(m, Params { n, depth }, [0; 16], &mut |_| {}).expect("bake");
-    Asset::from_bytes(&bytes).expect("open baked bytes")
+    Asset::from_bytes(&bake_bytes(m, n, depth)).expect("open baked bytes")
 }
 
 pub fn scaled(m: &TriMesh, s: f32, offset: Vec3) -> TriMesh {
@@ -88,25 +93,13 @@ impl Rng {
 /// Relative tolerance on `t` between two answers for the same ray.
 pub const T_TOL: f32 = 1e-6;
 
-/// How two answers for the same ray compare.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Agreement {
-    Equal,
-    /// Both hit at `t` equal within [`T_TOL`], on different triangles.
-    Tie,
-    Mismatch,
-}
-
-pub fn compare(a: Option<Hit>, b: Option<Hit>) -> Agreement {
+/// Same closest hit: equal `t` within [`T_TOL`] and the same triangle. Both
+/// sides break ties by the lowest triangle index, so even tied hits must name
+/// the same triangle.
+pub fn same_hit(a: Option<Hit>, b: Option<Hit>) -> bool {
     match (a, b) {
-        (None, None) => Agreement::Equal,
-        (Some(a), Some(b)) if (a.t - b.t).abs() <= T_TOL * a.t.abs().max(1.0) => {
-            if a.prim == b.prim {
-                Agreement::Equal
-            } else {
-                Agreement::Tie
-            }
-        }
-        _ => Agreement::Mismatch,
+        (None, None) => true,
+        (Some(a), Some(b)) => a.prim == b.prim && (a.t - b.t).abs() <= T_TOL * a.t.abs().max(1.0),
+        _ => false,
     }
 }
