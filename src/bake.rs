@@ -156,6 +156,11 @@ pub fn available_memory() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// The source content hash stored in a baked file: XXH3-128 of the bytes.
+pub fn source_hash(source: &[u8]) -> [u8; 16] {
+    xxhash_rust::xxh3::xxh3_128(source).to_le_bytes()
+}
+
 /// Bakes a mesh into `.lsb` bytes. `on_phase` hears the name of each phase as
 /// it starts (for progress display).
 pub fn bake(

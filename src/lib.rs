@@ -16,5 +16,8 @@ pub mod linespace;
 pub mod mesh;
 pub mod ntree;
 pub mod rays;
+pub mod render;
+pub mod scene;
+pub mod tlas;
 pub mod trace;
 pub mod verify;

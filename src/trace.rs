@@ -49,6 +49,24 @@ impl Ray {
             tmax: f32::INFINITY,
         }
     }
+
+    /// Rejects rays no query can answer: a bad interval, a non-finite origin
+    /// or direction, a zero direction.
+    pub fn check(&self) -> Result<(), RayError> {
+        if !(self.tmin.is_finite() && self.tmin >= 0.0)
+            || self.tmax.is_nan()
+            || self.tmax < self.tmin
+        {
+            return Err(RayError::BadInterval);
+        }
+        if !self.origin.is_finite() || !self.dir.is_finite() {
+            return Err(RayError::NotFinite);
+        }
+        if self.dir == Vec3::ZERO {
+            return Err(RayError::ZeroDirection);
+        }
+        Ok(())
+    }
 }
 
 /// A hit: distance along the ray (in units of the ray's direction), the
@@ -73,6 +91,19 @@ pub enum Accel {
     Brute,
 }
 
+/// How a shadow ray may answer "blocked" before it meets a triangle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Shadow {
+    /// Only a triangle hit blocks: the same answer as brute force.
+    #[default]
+    Exact,
+    /// Blocked on reaching a node at depth `level` or deeper (root: 0) whose
+    /// shaft for the ray is filled and whose entry lies more than `near`
+    /// node sizes of that level from the origin; exact closer in, where the
+    /// surface the ray leaves fills every shaft.
+    Shaft { level: u32, near: f32 },
+}
+
 /// Per-ray setup shared by every query kind.
 struct Setup {
     pr: Prepared,
@@ -81,9 +112,7 @@ struct Setup {
 }
 
 fn setup(ray: &Ray) -> Result<Setup, RayError> {
-    if !(ray.tmin.is_finite() && ray.tmin >= 0.0) || ray.tmax.is_nan() || ray.tmax < ray.tmin {
-        return Err(RayError::BadInterval);
-    }
+    ray.check()?;
     let pr = Prepared::new(ray.origin, ray.dir)?;
     Ok(Setup {
         tmin: pr.to_internal_t(ray.tmin),
@@ -168,7 +197,7 @@ impl<'a> Tracer<'a> {
         let s = setup(ray)?;
         let best = match self.accel {
             Accel::Brute => self.brute::<false>(&s),
-            _ => self.walk::<false>(&s),
+            _ => self.walk::<false>(&s, None),
         };
         Ok(best.map(|(t, prim, u, v)| Hit {
             t: s.pr.to_user_t(t),
@@ -179,10 +208,26 @@ impl<'a> Tracer<'a> {
     }
 
     pub fn any_hit(&self, ray: &Ray) -> Result<bool, RayError> {
+        self.occluded(ray, Shadow::Exact)
+    }
+
+    /// Any hit, or blocked early as `shadow` allows (brute force and the
+    /// plain tree walk are always exact).
+    pub fn occluded(&self, ray: &Ray, shadow: Shadow) -> Result<bool, RayError> {
         let s = setup(ray)?;
         Ok(match self.accel {
             Accel::Brute => self.brute::<true>(&s),
-            _ => self.walk::<true>(&s),
+            Accel::Tree => self.walk::<true>(&s, None),
+            Accel::LineSpace => {
+                let stop = match shadow {
+                    Shadow::Exact => None,
+                    Shadow::Shaft { level, near } => {
+                        let size = self.root_size / (self.n as f32).powi(level as i32);
+                        Some((level as usize, near * size / s.pr.dir.length()))
+                    }
+                };
+                self.walk::<true>(&s, stop)
+            }
         }
         .is_some())
     }
@@ -273,7 +318,14 @@ impl<'a> Tracer<'a> {
         bit(words, s)
     }
 
-    fn walk<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
+    /// The tree walk. With `stop = (level, t)`, a filled shaft of a node at
+    /// depth >= `level` entered beyond internal `t` ends the walk as a hit
+    /// (`prim = u32::MAX`).
+    fn walk<const ANY: bool>(
+        &self,
+        s: &Setup,
+        stop: Option<(usize, f32)>,
+    ) -> Option<(f32, u32, f32, f32)> {
         let n = self.n;
         let nf = n as f32;
         let use_ls = self.accel == Accel::LineSpace;
@@ -348,9 +400,15 @@ impl<'a> Tracer<'a> {
         if !(t_start <= t_end) {
             return None;
         }
-        if use_ls && !self.shaft_filled(&w, 0, 0, &base0, t_near, a_in, t_far, a_out) {
-            return None;
+        if use_ls {
+            if !self.shaft_filled(&w, 0, 0, &base0, t_near, a_in, t_far, a_out) {
+                return None;
+            }
+            if stop.is_some_and(|(l, t)| l == 0 && t_start + t_shift >= t) {
+                return Some((t_start + t_shift, u32::MAX, 0.0, 0.0));
+            }
         }
+        let (stop_level, stop_t) = stop.map_or((usize::MAX, 0.0), |(l, t)| (l, t - t_shift));
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
         stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
         let mut sp = 0usize;
@@ -419,6 +477,9 @@ impl<'a> Tracer<'a> {
                     if !use_ls
                         || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
                     {
+                        if sp + 1 >= stop_level && t_in >= stop_t {
+                            return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));
+                        }
                         sp += 1;
                         stack[sp] = self.frame(&w, sp, child, cbase, t_in, t_exit.min(f_end));
                         pushed = true;

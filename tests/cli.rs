@@ -33,19 +33,27 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
-/// The bundled mesh is exactly what the generator makes (`LINESPACE_BLESS=1`
-/// rewrites it).
+/// The bundled meshes are exactly what the generator makes
+/// (`LINESPACE_BLESS=1` rewrites them).
 #[test]
-fn bundled_mesh_is_generated() {
-    let obj = generate::to_obj(&generate::torus_knot(2, 3, 128, 12));
-    if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
-        std::fs::write(KNOT, &obj).unwrap();
+fn bundled_meshes_are_generated() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/meshes");
+    for (name, mesh) in [
+        ("torus-knot.obj", generate::torus_knot(2, 3, 128, 12)),
+        ("sphere.obj", generate::icosphere(3)),
+        ("plane.obj", generate::plane(8)),
+    ] {
+        let path = format!("{dir}/{name}");
+        let obj = generate::to_obj(&mesh);
+        if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
+            std::fs::write(&path, &obj).unwrap();
+        }
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            obj,
+            "scenes/meshes/{name} is stale"
+        );
     }
-    assert_eq!(
-        std::fs::read_to_string(KNOT).unwrap(),
-        obj,
-        "scenes/meshes/torus-knot.obj is stale"
-    );
 }
 
 #[test]

@@ -115,7 +115,7 @@ fn run_bake(a: BakeArgs) -> Result<String> {
     let t = Instant::now();
     let source =
         std::fs::read(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?;
-    let source_hash = xxhash_rust::xxh3::xxh3_128(&source).to_le_bytes();
+    let source_hash = bake::source_hash(&source);
     drop(source);
     let mesh = linespace::mesh::load(&mesh_path)?;
     let load_s = t.elapsed().as_secs_f64();

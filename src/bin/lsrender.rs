@@ -1,57 +1,185 @@
-//! `lsrender`: trace rays against baked assets.
+//! `lsrender`: render scenes of instanced baked assets, or trace rays against
+//! one asset or a whole scene.
 
 use std::io::{BufRead, BufWriter, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use linespace::bake::{human_bytes, Params};
 use linespace::format::Asset;
 use linespace::rays::{parse_ray, RayLine};
-use linespace::trace::{Accel, Tracer};
+use linespace::render::stats::{self, CountingAlloc};
+use linespace::render::world::{bake_global, Mode, World};
+use linespace::render::{self, Frame};
+use linespace::scene::{LoadOptions, Scene};
+use linespace::tlas::TlasKind;
+use linespace::trace::{Accel, Shadow, Tracer};
+use serde_json::json;
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 
 #[derive(Parser)]
-#[command(version, about = "Trace rays against line-space assets")]
+#[command(
+    version,
+    about = "Render scenes of instanced line-space assets, or trace rays against them",
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    #[command(flatten)]
+    render: RenderArgs,
 }
 
 #[derive(Subcommand)]
 enum Command {
     /// Answer ray queries from stdin, one per line: `ox oy oz dx dy dz [tmin tmax]`
-    /// (in the mesh's coordinates; tmin, tmax default to 0 and infinity). Prints
-    /// `t prim u v` or `miss` per ray (`hit` or `miss` with --any-hit).
+    /// (tmin, tmax default to 0 and infinity). For an asset (.lsb) the rays are in
+    /// the mesh's coordinates and each answer is `t prim u v`; for a scene (.ron)
+    /// they are in world coordinates and each answer is `t instance prim u v`.
+    /// `miss` when nothing is hit; `hit` or `miss` with --any-hit.
     Rays {
-        /// A baked asset (.lsb).
-        asset: PathBuf,
+        /// A baked asset (.lsb) or a scene (.ron).
+        target: PathBuf,
         /// Report whether anything is hit, not the closest hit.
         #[arg(long)]
         any_hit: bool,
         /// What answers the queries.
-        #[arg(long, value_enum, default_value_t = AccelArg::Linespace)]
+        #[arg(long, value_enum, default_value_t = AccelArg::Local)]
         accel: AccelArg,
+        /// Scene animation frame to answer at.
+        #[arg(long, default_value_t = 0.0)]
+        frame: f64,
+        #[command(flatten)]
+        scene: SceneArgs,
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Args)]
+struct RenderArgs {
+    /// The scene to render (.ron; see format-spec/scene-ron.md).
+    scene: Option<PathBuf>,
+    /// Image path (.png or .exr); default: the scene's `output`. With several
+    /// frames, a frame number is inserted before the extension.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Which structure answers rays.
+    #[arg(long, value_enum, default_value_t = AccelArg::Local)]
+    accel: AccelArg,
+    /// Shadow rays: `exact`, or `approx:L[,near=X]`: blocked at the first filled
+    /// shaft of a node at depth >= L entered more than X node sizes (of depth L,
+    /// default 1) from the surface.
+    #[arg(long, default_value = "exact", value_parser = parse_shadow)]
+    shadows: Shadow,
+    /// Frames to render (default: the scene's `frames`).
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Override the camera's resolution.
+    #[arg(long)]
+    width: Option<u32>,
+    #[arg(long)]
+    height: Option<u32>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Write the statistics as JSON to this file.
+    #[arg(long)]
+    stats_json: Option<PathBuf>,
+    /// Render without writing images (for benchmarks).
+    #[arg(long)]
+    no_output: bool,
+    /// No progress display and no summary.
+    #[arg(short, long)]
+    quiet: bool,
+    #[command(flatten)]
+    scene_args: SceneArgs,
+}
+
+#[derive(Args)]
+struct SceneArgs {
+    /// Where bakes of source meshes are cached (default: beside each source, or
+    /// the user cache directory where that folder is read-only).
+    #[arg(long)]
+    cache_dir: Option<PathBuf>,
+    /// Top-level structure over the instances: a BVH refitted per frame, or the
+    /// thesis's list of boxes sorted by distance.
+    #[arg(long, value_enum, default_value_t = TlasArg::Bvh)]
+    tlas: TlasArg,
+    /// n of the global line space (--accel global).
+    #[arg(long, default_value_t = 6)]
+    global_n: u32,
+    /// Depth of the global line space (--accel global).
+    #[arg(long, default_value_t = 3)]
+    global_depth: u32,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 enum AccelArg {
-    /// N-tree with line-space lookups.
-    Linespace,
-    /// The same N-tree without line-space lookups.
+    /// Line spaces: per asset, instanced through oriented boxes.
+    #[value(alias = "linespace")]
+    Local,
+    /// One line space over the flattened scene (scenes only).
+    Global,
+    /// The N-tree without line-space lookups (assets only).
     Tree,
     /// Every triangle, no structure: the reference.
     Brute,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum TlasArg {
+    Bvh,
+    List,
+}
+
+fn parse_shadow(s: &str) -> Result<Shadow, String> {
+    if s == "exact" {
+        return Ok(Shadow::Exact);
+    }
+    let Some(rest) = s.strip_prefix("approx:") else {
+        return Err(format!("{s:?}: expected `exact` or `approx:L[,near=X]`"));
+    };
+    let mut parts = rest.split(',');
+    let level = parts
+        .next()
+        .and_then(|l| l.parse::<u32>().ok())
+        .ok_or_else(|| format!("{s:?}: `approx:L` needs a level L (0 = root)"))?;
+    let mut near = 1.0f32;
+    for p in parts {
+        match p.split_once('=') {
+            Some(("near", v)) => {
+                near = v
+                    .parse()
+                    .ok()
+                    .filter(|x: &f32| x.is_finite() && *x >= 0.0)
+                    .ok_or_else(|| format!("{s:?}: near must be a number >= 0"))?
+            }
+            _ => return Err(format!("{s:?}: unknown option {p:?} (expected near=X)")),
+        }
+    }
+    Ok(Shadow::Shaft { level, near })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Rays {
-            asset,
+        Some(Command::Rays {
+            target,
             any_hit,
             accel,
-        } => rays(asset, any_hit, accel),
+            frame,
+            scene,
+        }) => rays(&target, any_hit, accel, frame, &scene),
+        None => match cli.render.scene.clone() {
+            Some(scene) => render_scene(&scene, &cli.render),
+            None => Err(anyhow::anyhow!(
+                "no scene given; try `lsrender scenes/default.ron` or `lsrender --help`"
+            )),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -62,41 +190,351 @@ fn main() -> ExitCode {
     }
 }
 
-fn rays(path: PathBuf, any_hit: bool, accel: AccelArg) -> Result<()> {
-    let asset = Asset::open(&path)?;
-    let view = asset.view();
-    let accel = match accel {
-        AccelArg::Linespace => Accel::LineSpace,
-        AccelArg::Tree => Accel::Tree,
-        AccelArg::Brute => Accel::Brute,
+fn mode(accel: AccelArg) -> Result<Mode> {
+    Ok(match accel {
+        AccelArg::Local => Mode::Local,
+        AccelArg::Global => Mode::Global,
+        AccelArg::Brute => Mode::Brute,
+        AccelArg::Tree => bail!("--accel tree applies to a single asset, not a scene"),
+    })
+}
+
+fn tlas_kind(t: TlasArg) -> TlasKind {
+    match t {
+        TlasArg::Bvh => TlasKind::Bvh,
+        TlasArg::List => TlasKind::List,
+    }
+}
+
+fn load_scene(path: &Path, args: &SceneArgs, quiet: bool) -> Result<Scene> {
+    let bar = spinner(quiet);
+    let scene = Scene::load(
+        path,
+        &LoadOptions {
+            cache_dir: args.cache_dir.clone(),
+        },
+        &mut |msg| bar.set_message(msg.to_string()),
+    )?;
+    bar.finish_and_clear();
+    Ok(scene)
+}
+
+fn spinner(quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new_spinner();
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
+            .expect("valid template"),
+    );
+    b.enable_steady_tick(std::time::Duration::from_millis(100));
+    b
+}
+
+fn global_params(a: &SceneArgs) -> Params {
+    Params {
+        n: a.global_n,
+        depth: a.global_depth,
+    }
+}
+
+/// The image path of frame `k` of `frames`.
+fn frame_path(base: &Path, k: u32, frames: u32) -> PathBuf {
+    if frames == 1 {
+        return base.to_owned();
+    }
+    let stem = base.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = base
+        .extension()
+        .map_or("png".into(), |e| e.to_string_lossy());
+    base.with_file_name(format!("{stem}-{k:04}.{ext}"))
+}
+
+fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
+    if let Some(t) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("setting up worker threads")?;
+    }
+    let t_init = Instant::now();
+    let mode = mode(a.accel)?;
+    let mut scene = load_scene(path, &a.scene_args, a.quiet)?;
+    if let Some(w) = a.width {
+        scene.camera.width = w;
+    }
+    if let Some(h) = a.height {
+        scene.camera.height = h;
+    }
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    if w == 0 || h == 0 || w > 1 << 15 || h > 1 << 15 {
+        bail!("resolution {w}x{h} must be between 1 and 32768 per side");
+    }
+    let frames = a.frames.unwrap_or(scene.frames);
+    if frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let output = a.output.clone().unwrap_or_else(|| scene.output.clone());
+    let gp = global_params(&a.scene_args);
+    let global = (mode == Mode::Global)
+        .then(|| bake_global(&scene, 0.0, gp))
+        .transpose()?;
+    let global_bake_s = global.as_ref().map_or(0.0, |g| g.seconds);
+    let t = Instant::now();
+    let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global);
+    let tlas_s = t.elapsed().as_secs_f64();
+    let init_s = t_init.elapsed().as_secs_f64();
+    let init_heap = stats::heap().0;
+
+    let bar = if a.quiet || frames == 1 {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(frames as u64)
     };
-    let tracer = Tracer::new(view, accel);
-    let offset = view.header.frame_offset;
+    let mut per_frame = Vec::new();
+    let (mut render_total, mut rays_total) = (0.0, 0u64);
+    for k in 0..frames {
+        let t = Instant::now();
+        let mut rebake_s = 0.0;
+        if k > 0 {
+            let global = (mode == Mode::Global)
+                .then(|| bake_global(&scene, k as f64, gp))
+                .transpose()?;
+            rebake_s = global.as_ref().map_or(0.0, |g| g.seconds);
+            world.update(k as f64, global);
+        }
+        let update_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let frame = render::render(&world, &scene.camera, a.shadows)?;
+        let render_s = t.elapsed().as_secs_f64();
+        let rays = frame.primary_rays + frame.shadow_rays;
+        render_total += render_s;
+        rays_total += rays;
+        if !a.no_output {
+            frame.save(&frame_path(&output, k, frames))?;
+        }
+        per_frame.push(json!({
+            "frame": k,
+            "update_seconds": update_s,
+            "global_bake_seconds": rebake_s,
+            "render_seconds": render_s,
+            "primary_rays": frame.primary_rays,
+            "shadow_rays": frame.shadow_rays,
+            "mrays_per_second": rays as f64 / render_s / 1e6,
+            "shadowed_fraction": shadowed_fraction(&frame),
+        }));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let frame_s: f64 = per_frame
+        .iter()
+        .map(|f| {
+            f["update_seconds"].as_f64().unwrap_or(0.0)
+                + f["render_seconds"].as_f64().unwrap_or(0.0)
+        })
+        .sum();
+    let assets: Vec<_> = scene
+        .assets
+        .iter()
+        .map(|sa| {
+            let h = sa.asset.view().header;
+            json!({
+                "name": sa.name,
+                "path": sa.origin.path,
+                "triangles": h.triangle_count,
+                "n": h.n,
+                "depth": h.depth,
+                "file_bytes": sa.asset.bytes().len(),
+                "resident_bytes": stats::mapped_resident(&sa.origin.path),
+                "bake_seconds": sa.origin.bake_seconds,
+                "open_seconds": sa.origin.open_seconds,
+                "instances": scene.instances.iter().filter(|i| scene.assets[i.asset as usize].name == sa.name).count(),
+            })
+        })
+        .collect();
+    let asset_bytes: usize = scene.assets.iter().map(|a| a.asset.bytes().len()).sum();
+    let per_instance = std::mem::size_of::<linespace::scene::Instance>()
+        + std::mem::size_of::<linespace::render::world::Placed>();
+    let (heap_now, heap_peak) = stats::heap();
+    let stats = json!({
+        "scene": path,
+        "accel": format!("{:?}", mode).to_lowercase(),
+        "tlas": format!("{:?}", a.scene_args.tlas_kind()).to_lowercase(),
+        "shadows": format!("{:?}", a.shadows),
+        "threads": rayon::current_num_threads(),
+        "width": w,
+        "height": h,
+        "instances": scene.instances.len(),
+        "lights": scene.lights.len(),
+        "init_seconds": {
+            "parse": scene.times.parse,
+            "check_cache": scene.times.check,
+            "bake": scene.times.bake,
+            "open": scene.times.open,
+            "global_bake": global_bake_s,
+            "top_level": tlas_s,
+            "total": init_s,
+        },
+        "frames": per_frame,
+        "render_seconds": render_total,
+        "frames_per_second": frames as f64 / frame_s,
+        "mrays_per_second": rays_total as f64 / render_total / 1e6,
+        "memory": {
+            "peak_rss_bytes": stats::peak_rss(),
+            "heap_bytes_after_init": init_heap,
+            "heap_bytes": heap_now,
+            "heap_peak_bytes": heap_peak,
+            "asset_file_bytes": asset_bytes,
+            "global_bytes": world.global().map(|g| g.asset.bytes().len()),
+            "top_level_bytes": world.tlas.bytes(),
+            "bytes_per_instance": per_instance,
+        },
+        "assets": assets,
+    });
+    if let Some(p) = &a.stats_json {
+        linespace::format::write_atomic(
+            p,
+            (serde_json::to_string_pretty(&stats)? + "\n").as_bytes(),
+        )
+        .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if !a.quiet {
+        print_summary(&stats, &output, frames, a.no_output);
+    }
+    Ok(())
+}
+
+fn shadowed_fraction(f: &Frame) -> f64 {
+    f.shadowed.iter().filter(|&&s| s).count() as f64 / f.shadow_rays.max(1) as f64
+}
+
+fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) {
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
+    let b = |v: &serde_json::Value| human_bytes(v.as_u64().unwrap_or(0));
+    let i = &s["init_seconds"];
+    let m = &s["memory"];
+    if !no_output {
+        let shown = frame_path(output, 0, frames);
+        println!(
+            "{}{}",
+            shown.display(),
+            if frames > 1 {
+                format!(" .. ({frames} frames)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    println!(
+        "  scene       {} instances, {} assets, {} lights, {}x{}, accel {}, top level {}, shadows {}",
+        s["instances"], s["assets"].as_array().map_or(0, |a| a.len()), s["lights"],
+        s["width"], s["height"], s["accel"].as_str().unwrap_or(""),
+        s["tlas"].as_str().unwrap_or(""), s["shadows"].as_str().unwrap_or("")
+    );
+    println!(
+        "  init        {:.2} ms: parse {:.2}, cache check {:.2}, bake {:.2}, open {:.2}, global bake {:.2}, top level {:.2}",
+        f(&i["total"]) * 1e3, f(&i["parse"]) * 1e3, f(&i["check_cache"]) * 1e3, f(&i["bake"]) * 1e3,
+        f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3
+    );
+    println!(
+        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads",
+        f(&s["render_seconds"]) * 1e3,
+        f(&s["frames_per_second"]),
+        f(&s["mrays_per_second"]),
+        s["threads"]
+    );
+    println!(
+        "  memory      peak RSS {}, heap after init {}, heap peak {}, asset files {}, top level {}, {} B per instance",
+        b(&m["peak_rss_bytes"]), b(&m["heap_bytes_after_init"]), b(&m["heap_peak_bytes"]),
+        b(&m["asset_file_bytes"]), b(&m["top_level_bytes"]), m["bytes_per_instance"]
+    );
+    for a in s["assets"].as_array().into_iter().flatten() {
+        println!(
+            "  asset       {} ({} triangles, n {}, depth {}): file {}, resident {}, {} instances, bake {:.1} ms, open {:.2} ms",
+            a["name"].as_str().unwrap_or(""), a["triangles"], a["n"], a["depth"], b(&a["file_bytes"]),
+            b(&a["resident_bytes"]), a["instances"], f(&a["bake_seconds"]) * 1e3, f(&a["open_seconds"]) * 1e3
+        );
+    }
+}
+
+impl SceneArgs {
+    fn tlas_kind(&self) -> TlasKind {
+        tlas_kind(self.tlas)
+    }
+}
+
+fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneArgs) -> Result<()> {
+    let is_scene = target.extension().is_some_and(|e| e == "ron");
     let stdin = std::io::stdin().lock();
     let mut out = BufWriter::new(std::io::stdout().lock());
+    if is_scene {
+        let mode = mode(accel)?;
+        let scene = load_scene(target, args, true)?;
+        let global = (mode == Mode::Global)
+            .then(|| bake_global(&scene, frame, global_params(args)))
+            .transpose()?;
+        let world = World::new(&scene, mode, args.tlas_kind(), frame, global);
+        for_each_ray(stdin, [0.0; 3], |lineno, ray| {
+            let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
+            if any_hit {
+                let hit = world
+                    .occluded(ray.origin, ray.dir, ray.tmin, ray.tmax, Shadow::Exact)
+                    .map_err(at)?;
+                writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
+            } else {
+                match world
+                    .closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)
+                    .map_err(at)?
+                {
+                    Some(h) => writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?,
+                    None => writeln!(out, "miss")?,
+                }
+            }
+            Ok(())
+        })?;
+    } else {
+        let asset = Asset::open(target)?;
+        let view = asset.view();
+        let accel = match accel {
+            AccelArg::Local => Accel::LineSpace,
+            AccelArg::Tree => Accel::Tree,
+            AccelArg::Brute => Accel::Brute,
+            AccelArg::Global => bail!("--accel global applies to scenes, not a single asset"),
+        };
+        let tracer = Tracer::new(view, accel);
+        for_each_ray(stdin, view.header.frame_offset, |lineno, ray| {
+            let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
+            if any_hit {
+                let hit = tracer.any_hit(&ray).map_err(at)?;
+                writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
+            } else {
+                match tracer.closest_hit(&ray).map_err(at)? {
+                    Some(h) => writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?,
+                    None => writeln!(out, "miss")?,
+                }
+            }
+            Ok(())
+        })?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// Parses each stdin line as a ray (origins shifted by `offset`) and hands it on.
+fn for_each_ray(
+    stdin: impl BufRead,
+    offset: [f64; 3],
+    mut f: impl FnMut(usize, linespace::trace::Ray) -> Result<()>,
+) -> Result<()> {
     for (i, line) in stdin.lines().enumerate() {
         let lineno = i + 1;
         let line = line.with_context(|| format!("stdin:{lineno}: reading"))?;
-        let ray = match parse_ray(&line, offset) {
-            Ok(RayLine::Blank) => continue,
-            Ok(RayLine::Ray(r)) => r,
+        match parse_ray(&line, offset) {
+            Ok(RayLine::Blank) => {}
+            Ok(RayLine::Ray(r)) => f(lineno, r)?,
             Err(e) => bail!("stdin:{lineno}: {e}"),
-        };
-        if any_hit {
-            let hit = tracer
-                .any_hit(&ray)
-                .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
-            writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
-        } else {
-            match tracer
-                .closest_hit(&ray)
-                .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?
-            {
-                Some(h) => writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?,
-                None => writeln!(out, "miss")?,
-            }
         }
     }
-    out.flush()?;
     Ok(())
 }

@@ -114,6 +114,35 @@ pub fn torus_knot(p: u32, q: u32, seg: u32, seg_tube: u32) -> TriMesh {
     })
 }
 
+/// A square of side 2 in the plane y = 0, centred on the origin and facing +y,
+/// cut into `cells × cells` quads (at least 1).
+pub fn plane(cells: u32) -> TriMesh {
+    let c = cells.max(1);
+    let positions = (0..=c)
+        .flat_map(|i| (0..=c).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            [
+                2.0 * i as f32 / c as f32 - 1.0,
+                0.0,
+                2.0 * j as f32 / c as f32 - 1.0,
+            ]
+        })
+        .collect();
+    let index = |i: u32, j: u32| i * (c + 1) + j;
+    let triangles = (0..c)
+        .flat_map(|i| (0..c).map(move |j| (i, j)))
+        .flat_map(|(i, j)| {
+            let (a, b) = (index(i, j), index(i + 1, j));
+            let (d, e) = (index(i + 1, j + 1), index(i, j + 1));
+            [[a, e, d], [a, d, b]]
+        })
+        .collect();
+    TriMesh {
+        positions,
+        triangles,
+    }
+}
+
 /// Builds a closed grid over the doubly periodic parameter square [0,1)²; the
 /// surface must face along ∂P/∂u × ∂P/∂v for the triangles to face outward.
 fn sweep(seg_u: u32, seg_v: u32, point: impl Fn(f32, f32) -> Vec3) -> TriMesh {

@@ -1,0 +1,237 @@
+//! Primary rays and hard shadows on the CPU (rayon): a pinhole camera, Lambert
+//! shading with one shadow ray per light that can light the point, and a
+//! linear RGB film written as PNG (sRGB) or EXR.
+
+pub mod stats;
+pub mod world;
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::scene::{Camera, Light};
+use crate::trace::Shadow;
+use world::{SceneHit, World};
+
+/// One rendered frame, with what each pixel saw (for tests and reports).
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Linear RGB, row-major from the top left.
+    pub color: Vec<Vec3>,
+    /// Instance and triangle of each pixel's primary hit.
+    pub hits: Vec<Option<(u32, u32)>>,
+    /// Per pixel and light (`pixel * lights + light`): a shadow ray was
+    /// traced and found the light blocked.
+    pub shadowed: Vec<bool>,
+    pub primary_rays: u64,
+    pub shadow_rays: u64,
+}
+
+/// Camera ray directions (not normalised).
+#[derive(Debug, Clone, Copy)]
+pub struct Pinhole {
+    eye: Vec3,
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    width: u32,
+    height: u32,
+}
+
+impl Pinhole {
+    pub fn new(c: &Camera) -> Pinhole {
+        let forward = (c.target - c.eye).normalize();
+        let right = forward.cross(c.up).normalize();
+        let up = right.cross(forward);
+        let tan = (c.fov.to_radians() * 0.5).tan();
+        let aspect = c.width as f32 / c.height as f32;
+        Pinhole {
+            eye: c.eye,
+            forward,
+            right: right * tan * aspect,
+            up: up * tan,
+            width: c.width,
+            height: c.height,
+        }
+    }
+
+    /// The ray through the centre of pixel `(x, y)`.
+    pub fn ray(&self, x: u32, y: u32) -> (Vec3, Vec3) {
+        let sx = 2.0 * (x as f32 + 0.5) / self.width as f32 - 1.0;
+        let sy = 1.0 - 2.0 * (y as f32 + 0.5) / self.height as f32;
+        (self.eye, self.forward + self.right * sx + self.up * sy)
+    }
+}
+
+/// The lit point of a hit: position, normal facing the ray's origin, and a
+/// bound on the position's rounding error (world units).
+#[derive(Debug, Clone, Copy)]
+pub struct Surface {
+    pub point: Vec3,
+    pub normal: Vec3,
+    pub error: f32,
+}
+
+impl Surface {
+    /// Where rays leaving the surface start: moved off the surface along the
+    /// normal by the error bound, so they cannot meet the triangle they leave.
+    pub fn spawn(&self) -> Vec3 {
+        self.point + self.normal * (2.0 * self.error)
+    }
+}
+
+/// Relative error per rounding step allowed for in [`World::surface`]: 16 ulps.
+const ROUNDING: f32 = 16.0 * f32::EPSILON;
+
+impl World<'_> {
+    /// The point, facing normal and error bound of `hit` on a ray along `dir`.
+    /// The point is interpolated in the asset's frame (where the triangle is
+    /// exact) and carried to the world; the bound covers that interpolation
+    /// and both transforms, scaled by the instance's stretch.
+    pub fn surface(&self, hit: &SceneHit, dir: Vec3) -> Surface {
+        let (local, normal, p) = self.triangle(hit);
+        let pl = local[0] + (local[1] - local[0]) * hit.u + (local[2] - local[0]) * hit.v;
+        let point = p.to_world.transform_point3(pl);
+        let m_local = local
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.abs().max_element()));
+        let m_world = point
+            .abs()
+            .max_element()
+            .max(Vec3::from(p.to_world.translation).abs().max_element());
+        let normal = if normal.dot(dir) > 0.0 {
+            -normal
+        } else {
+            normal
+        };
+        Surface {
+            point,
+            normal,
+            error: ROUNDING * (p.stretch * m_local + m_world),
+        }
+    }
+}
+
+/// Renders one frame of `world` as seen by `camera`.
+pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
+    let scene = world.scene();
+    let cam = Pinhole::new(camera);
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let nl = scene.lights.len();
+    let mut color = vec![Vec3::ZERO; w * h];
+    let mut hits = vec![None; w * h];
+    let mut shadowed = vec![false; w * h * nl];
+    let rows = color
+        .par_chunks_mut(w)
+        .zip(hits.par_chunks_mut(w))
+        .zip(shadowed.par_chunks_mut((w * nl).max(1)))
+        .enumerate()
+        .map(|(y, ((color, hits), shadowed))| {
+            let mut shadow_rays = 0u64;
+            for x in 0..w {
+                let (o, d) = cam.ray(x as u32, y as u32);
+                let Some(hit) = world.closest_hit(o, d, 0.0, f32::INFINITY)? else {
+                    color[x] = scene.background;
+                    continue;
+                };
+                hits[x] = Some((hit.instance, hit.prim));
+                let s = world.surface(&hit, d);
+                let inst = &scene.instances[hit.instance as usize];
+                let albedo = scene.materials[inst.material as usize];
+                let mut c = albedo * scene.ambient;
+                let origin = s.spawn();
+                for (li, light) in scene.lights.iter().enumerate() {
+                    let (to_light, tmax, light_in) = match *light {
+                        Light::Point {
+                            position,
+                            power,
+                            range,
+                        } => {
+                            let l = position - origin;
+                            let d2 = l.length_squared();
+                            if d2 > range * range {
+                                continue;
+                            }
+                            (l, 1.0, power / d2)
+                        }
+                        Light::Directional { towards, radiance } => {
+                            (towards, f32::INFINITY, radiance)
+                        }
+                    };
+                    let cos = s.normal.dot(to_light.normalize_or_zero());
+                    if cos <= 0.0 {
+                        continue;
+                    }
+                    shadow_rays += 1;
+                    if world.occluded(origin, to_light, 0.0, tmax, shadow)? {
+                        shadowed[x * nl + li] = true;
+                    } else {
+                        c += albedo * light_in * cos;
+                    }
+                }
+                color[x] = c;
+            }
+            Ok::<_, anyhow::Error>(shadow_rays)
+        })
+        .collect::<Result<Vec<u64>>>()
+        .context("tracing a frame")?;
+    Ok(Frame {
+        width: camera.width,
+        height: camera.height,
+        color,
+        hits,
+        shadowed,
+        primary_rays: (w * h) as u64,
+        shadow_rays: rows.iter().sum(),
+    })
+}
+
+/// Linear → sRGB-encoded 8-bit.
+fn srgb8(x: f32) -> u8 {
+    let x = x.clamp(0.0, 1.0);
+    let s = if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+impl Frame {
+    /// The frame as 8-bit sRGB.
+    pub fn to_srgb8(&self) -> Vec<[u8; 3]> {
+        self.color
+            .iter()
+            .map(|c| [srgb8(c.x), srgb8(c.y), srgb8(c.z)])
+            .collect()
+    }
+
+    /// Writes PNG (sRGB) or EXR (linear) by extension, atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let exr = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let (w, h) = (self.width, self.height);
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        if exr {
+            let data: Vec<f32> = self.color.iter().flat_map(|c| c.to_array()).collect();
+            image::Rgb32FImage::from_raw(w, h, data)
+                .expect("sized")
+                .write_to(&mut bytes, image::ImageFormat::OpenExr)
+        } else {
+            let data: Vec<u8> = self.to_srgb8().into_iter().flatten().collect();
+            image::RgbImage::from_raw(w, h, data)
+                .expect("sized")
+                .write_to(&mut bytes, image::ImageFormat::Png)
+        }
+        .with_context(|| format!("encoding {}", path.display()))?;
+        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        crate::format::write_atomic(path, bytes.get_ref())
+            .with_context(|| format!("writing {}", path.display()))
+    }
+}

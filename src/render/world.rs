@@ -1,0 +1,359 @@
+//! Ray queries against a whole scene at one frame.
+//!
+//! `Local` (the product): every instance is an oriented bounding box over its
+//! shared baked asset; a world ray that the top level sends to an instance is
+//! carried into the asset's frame by the inverse affine transform and traced
+//! there. Affine maps keep the ray parameter, so `t` compares across
+//! instances unchanged. `Global` (the baseline): every instance's triangles
+//! are flattened into world space and baked into one N-tree over the scene.
+//! `Brute`: every triangle of every instance, no structure.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glam::{Affine3A, DAffine3, DVec3, Mat3A, Vec3};
+
+use crate::bake::{self, Params};
+use crate::format::Asset;
+use crate::geom::RayError;
+use crate::mesh::TriMesh;
+use crate::scene::Scene;
+use crate::tlas::{Aabb, Tlas, TlasKind};
+use crate::trace::{Accel, Hit, Ray, Shadow, Tracer};
+
+/// Which structure answers scene queries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    #[default]
+    Local,
+    Global,
+    Brute,
+}
+
+/// A closest hit in the scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneHit {
+    pub t: f32,
+    pub instance: u32,
+    pub prim: u32,
+    pub u: f32,
+    pub v: f32,
+}
+
+/// An instance placed at one frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Placed {
+    /// Asset frame → world (the asset's frame offset folded in).
+    pub to_world: Affine3A,
+    pub to_local: Affine3A,
+    /// Local normals → world normals (inverse transpose), unnormalised.
+    pub normal: Mat3A,
+    pub bounds: Aabb,
+    /// Largest stretch of `to_world` (Frobenius bound), for error bounds.
+    pub stretch: f32,
+}
+
+/// The flattened scene of the global baseline.
+pub struct GlobalBake {
+    pub asset: Asset,
+    /// First global triangle of each instance (and the total at the end).
+    pub first: Vec<u32>,
+    pub seconds: f64,
+}
+
+/// Everything a frame's queries need, rebuilt or refitted per frame.
+pub struct World<'a> {
+    pub mode: Mode,
+    scene: &'a Scene,
+    pub placed: Vec<Placed>,
+    pub tlas: Tlas,
+    global: Option<GlobalBake>,
+}
+
+impl Placed {
+    /// Places `asset` with the source → world map `m`.
+    pub fn new(asset: &Asset, m: DAffine3) -> Placed {
+        let h = asset.view().header;
+        let m = m * DAffine3::from_translation(DVec3::from(h.frame_offset));
+        let inv = m.inverse();
+        let to_world =
+            Affine3A::from_mat3_translation(m.matrix3.as_mat3(), m.translation.as_vec3());
+        let to_local =
+            Affine3A::from_mat3_translation(inv.matrix3.as_mat3(), inv.translation.as_vec3());
+        let (lo, hi) = (
+            DVec3::from(h.bounds_min.map(f64::from)),
+            DVec3::from(h.bounds_max.map(f64::from)),
+        );
+        let mut bounds = Aabb::empty();
+        for c in 0..8 {
+            let p = DVec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            );
+            bounds = bounds.grow(m.transform_point3(p).as_vec3());
+        }
+        // Widen by the rounding of the corners so the box stays conservative.
+        let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
+        bounds.min -= Vec3::splat(pad);
+        bounds.max += Vec3::splat(pad);
+        let l = m.matrix3;
+        Placed {
+            to_world,
+            to_local,
+            normal: Mat3A::from(inv.matrix3.transpose().as_mat3()),
+            bounds,
+            stretch: (l.x_axis.length_squared()
+                + l.y_axis.length_squared()
+                + l.z_axis.length_squared())
+            .sqrt() as f32,
+        }
+    }
+}
+
+/// Places every instance of `scene` at `frame`.
+pub fn place(scene: &Scene, frame: f64) -> Vec<Placed> {
+    scene
+        .instances
+        .iter()
+        .map(|i| Placed::new(&scene.assets[i.asset as usize].asset, i.at(frame)))
+        .collect()
+}
+
+/// Bakes every placed instance's triangles, in world space, into one asset.
+pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBake> {
+    let t = Instant::now();
+    let mut mesh = TriMesh::default();
+    let mut first = Vec::with_capacity(scene.instances.len() + 1);
+    for inst in &scene.instances {
+        first.push(mesh.triangles.len() as u32);
+        let a = &scene.assets[inst.asset as usize].asset;
+        let v = a.view();
+        let m = inst.at(frame) * DAffine3::from_translation(DVec3::from(v.header.frame_offset));
+        // Dropped triangles are stored as zeros: they stay degenerate here,
+        // so global indices line up with each asset's.
+        for t in v.triangles.iter() {
+            let b = mesh.positions.len() as u32;
+            for k in 0..3 {
+                let p = DVec3::new(t[3 * k].into(), t[3 * k + 1].into(), t[3 * k + 2].into());
+                mesh.positions
+                    .push(m.transform_point3(p).as_vec3().to_array());
+            }
+            mesh.triangles.push([b, b + 1, b + 2]);
+        }
+    }
+    first.push(mesh.triangles.len() as u32);
+    let (bytes, _) =
+        bake::bake(&mesh, params, [0; 16], &mut |_| {}).context("baking the global line space")?;
+    let asset = Asset::from_bytes(&bytes)?;
+    Ok(GlobalBake {
+        asset,
+        first,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+impl<'a> World<'a> {
+    /// A world for `scene` at `frame`. `global` is the flattened bake, needed
+    /// (only) for [`Mode::Global`].
+    pub fn new(
+        scene: &'a Scene,
+        mode: Mode,
+        tlas: TlasKind,
+        frame: f64,
+        global: Option<GlobalBake>,
+    ) -> World<'a> {
+        let placed = place(scene, frame);
+        let boxes: Vec<Aabb> = placed.iter().map(|p| p.bounds).collect();
+        World {
+            mode,
+            scene,
+            tlas: Tlas::build(tlas, &boxes),
+            placed,
+            global,
+        }
+    }
+
+    /// Moves every instance to `frame`: transforms, boxes and a top-level
+    /// refit; nothing is re-baked (the global mode passes its new bake).
+    pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) {
+        self.placed = place(self.scene, frame);
+        let boxes: Vec<Aabb> = self.placed.iter().map(|p| p.bounds).collect();
+        self.tlas.refit(&boxes);
+        if global.is_some() {
+            self.global = global;
+        }
+    }
+
+    pub fn scene(&self) -> &'a Scene {
+        self.scene
+    }
+
+    pub fn global(&self) -> Option<&GlobalBake> {
+        self.global.as_ref()
+    }
+
+    fn tracer(&self, instance: usize, accel: Accel) -> Tracer<'a> {
+        let asset = self.scene.instances[instance].asset as usize;
+        Tracer::new(self.scene.assets[asset].asset.view(), accel)
+    }
+
+    fn local_ray(&self, i: usize, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
+        let p = &self.placed[i];
+        Ray {
+            origin: p.to_local.transform_point3(origin),
+            dir: p.to_local.transform_vector3(dir),
+            tmin,
+            tmax,
+        }
+    }
+
+    /// The closest hit along `origin + t·dir`, `t` in `[tmin, tmax]`.
+    pub fn closest_hit(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+    ) -> Result<Option<SceneHit>, RayError> {
+        // Validates the ray once, for every mode.
+        Ray {
+            origin,
+            dir,
+            tmin,
+            tmax,
+        }
+        .check()?;
+        match self.mode {
+            Mode::Global => {
+                let g = self.global.as_ref().expect("global mode has a bake");
+                let v = g.asset.view();
+                let ray = Ray {
+                    origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
+                    dir,
+                    tmin,
+                    tmax,
+                };
+                let hit = Tracer::new(v, Accel::LineSpace).closest_hit(&ray)?;
+                Ok(hit.map(|h| {
+                    let inst = g.first.partition_point(|&f| f <= h.prim) - 1;
+                    SceneHit {
+                        t: h.t,
+                        instance: inst as u32,
+                        prim: h.prim - g.first[inst],
+                        u: h.u,
+                        v: h.v,
+                    }
+                }))
+            }
+            Mode::Local => {
+                let mut best: Option<SceneHit> = None;
+                let mut err = None;
+                self.tlas.closest(origin, dir, tmin, tmax, |i, tmax| {
+                    let i = i as usize;
+                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
+                    match self.tracer(i, Accel::LineSpace).closest_hit(&ray) {
+                        Ok(Some(h)) => take(&mut best, i, h),
+                        Ok(None) => {}
+                        Err(e) => err = Some(e),
+                    }
+                    best.map_or(tmax, |b| b.t)
+                });
+                err.map_or(Ok(best), Err)
+            }
+            Mode::Brute => {
+                let mut best: Option<SceneHit> = None;
+                for i in 0..self.placed.len() {
+                    let tmax = best.map_or(tmax, |b| b.t);
+                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
+                    if let Some(h) = self.tracer(i, Accel::Brute).closest_hit(&ray)? {
+                        take(&mut best, i, h);
+                    }
+                }
+                Ok(best)
+            }
+        }
+    }
+
+    /// Whether anything lies on `origin + t·dir`, `t` in `[tmin, tmax]`, or
+    /// is taken to lie there by an approximate `shadow`.
+    pub fn occluded(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+        shadow: Shadow,
+    ) -> Result<bool, RayError> {
+        Ray {
+            origin,
+            dir,
+            tmin,
+            tmax,
+        }
+        .check()?;
+        match self.mode {
+            Mode::Global => {
+                let g = self.global.as_ref().expect("global mode has a bake");
+                let v = g.asset.view();
+                let ray = Ray {
+                    origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
+                    dir,
+                    tmin,
+                    tmax,
+                };
+                Tracer::new(v, Accel::LineSpace).occluded(&ray, shadow)
+            }
+            Mode::Local => {
+                let mut err = None;
+                let hit = self.tlas.any(origin, dir, tmin, tmax, |i| {
+                    let i = i as usize;
+                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
+                    match self.tracer(i, Accel::LineSpace).occluded(&ray, shadow) {
+                        Ok(b) => b,
+                        Err(e) => {
+                            err = Some(e);
+                            false
+                        }
+                    }
+                });
+                err.map_or(Ok(hit), Err)
+            }
+            Mode::Brute => {
+                for i in 0..self.placed.len() {
+                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
+                    if self.tracer(i, Accel::Brute).any_hit(&ray)? {
+                        return Ok(true);
+                    }
+                }
+                Ok(false)
+            }
+        }
+    }
+
+    /// The hit triangle's corners in its asset's frame, its unit geometric
+    /// normal in the world, and its instance's placement.
+    pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3, &Placed) {
+        let i = hit.instance as usize;
+        let asset = &self.scene.assets[self.scene.instances[i].asset as usize].asset;
+        let t = &asset.view().triangles[hit.prim as usize];
+        let p = &self.placed[i];
+        let local = [0, 1, 2].map(|k| Vec3::new(t[3 * k], t[3 * k + 1], t[3 * k + 2]));
+        let n = p.normal * (local[1] - local[0]).cross(local[2] - local[0]);
+        (local, n.normalize_or_zero(), p)
+    }
+}
+
+/// Keeps `h` (instance `i`) if nearer than `best`; equal `t`: lower instance.
+fn take(best: &mut Option<SceneHit>, i: usize, h: Hit) {
+    let i = i as u32;
+    if best.is_none_or(|b| h.t < b.t || (h.t == b.t && i < b.instance)) {
+        *best = Some(SceneHit {
+            t: h.t,
+            instance: i,
+            prim: h.prim,
+            u: h.u,
+            v: h.v,
+        });
+    }
+}

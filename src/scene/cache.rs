@@ -1,0 +1,153 @@
+//! Finds the baked asset of a scene's mesh: a `.lsb` named in the scene, or
+//! one baked from a source mesh and kept so the next run only maps it.
+//!
+//! A cached bake is valid when its header's source hash (XXH3-128 of the
+//! source file's bytes), `n` and `depth` match. It lives beside the source as
+//! `STEM.nNdD.lsb`, or, where that folder cannot be written, in the user cache
+//! directory (`$XDG_CACHE_HOME/linespace` or `~/.cache/linespace`) under a
+//! name that also carries a hash of the source path.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use crate::bake::{self, Params};
+use crate::format::{self, Asset};
+
+/// How an asset was obtained, for reports.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Origin {
+    /// The `.lsb` file mapped.
+    pub path: PathBuf,
+    /// Seconds spent baking (0 when a valid file existed).
+    pub bake_seconds: f64,
+    /// Seconds spent hashing the source to check a cached bake.
+    pub check_seconds: f64,
+    /// Seconds to map and validate the file.
+    pub open_seconds: f64,
+}
+
+/// The user cache directory, if the environment names one.
+pub fn user_cache_dir() -> Option<PathBuf> {
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|x| !x.is_empty()) {
+        return Some(PathBuf::from(x).join("linespace"));
+    }
+    std::env::var_os("HOME")
+        .filter(|h| !h.is_empty())
+        .map(|h| PathBuf::from(h).join(".cache").join("linespace"))
+}
+
+/// Opens `path` (a `.lsb`) or the cached bake of the source mesh `path` with
+/// `params`, baking it first when no valid bake exists. `cache_dir` replaces
+/// both default places. `on_bake` hears progress messages while baking.
+pub fn resolve(
+    path: &Path,
+    params: Option<Params>,
+    cache_dir: Option<&Path>,
+    on_bake: &mut dyn FnMut(&str),
+) -> Result<(Asset, Origin)> {
+    if path.extension().is_some_and(|e| e == "lsb") {
+        let t = Instant::now();
+        let asset = Asset::open(path)?;
+        return Ok((
+            asset,
+            Origin {
+                path: path.to_owned(),
+                bake_seconds: 0.0,
+                check_seconds: 0.0,
+                open_seconds: t.elapsed().as_secs_f64(),
+            },
+        ));
+    }
+    let params = params.unwrap_or_default();
+    bake::check_params(params)?;
+    let t = Instant::now();
+    let source = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let hash = bake::source_hash(&source);
+    drop(source);
+    let check_seconds = t.elapsed().as_secs_f64();
+    let candidates = candidates(path, params, cache_dir);
+    for c in &candidates {
+        let t = Instant::now();
+        if let Ok(asset) = Asset::open(c) {
+            let h = asset.view().header;
+            if h.source_hash == hash && h.n == params.n && h.depth == params.depth {
+                return Ok((
+                    asset,
+                    Origin {
+                        path: c.clone(),
+                        bake_seconds: 0.0,
+                        check_seconds,
+                        open_seconds: t.elapsed().as_secs_f64(),
+                    },
+                ));
+            }
+        }
+    }
+    let t = Instant::now();
+    let mesh = crate::mesh::load(path)?;
+    on_bake(&format!(
+        "baking {} (n {}, depth {})",
+        path.display(),
+        params.n,
+        params.depth
+    ));
+    let (bytes, _) = bake::bake(&mesh, params, hash, on_bake)
+        .with_context(|| format!("baking {}", path.display()))?;
+    let bake_seconds = t.elapsed().as_secs_f64();
+    let mut errors = Vec::new();
+    for c in &candidates {
+        let written = c
+            .parent()
+            .map_or(Ok(()), std::fs::create_dir_all)
+            .and_then(|()| format::write_atomic(c, &bytes));
+        match written {
+            Ok(()) => {
+                let t = Instant::now();
+                let asset = Asset::open(c)?;
+                return Ok((
+                    asset,
+                    Origin {
+                        path: c.clone(),
+                        bake_seconds,
+                        check_seconds,
+                        open_seconds: t.elapsed().as_secs_f64(),
+                    },
+                ));
+            }
+            Err(e) => errors.push(format!("{}: {e}", c.display())),
+        }
+    }
+    anyhow::bail!(
+        "baked {} but could not cache it anywhere ({}); pass --cache-dir",
+        path.display(),
+        errors.join("; ")
+    )
+}
+
+/// Where a bake of `source` with `params` may be cached, in the order tried.
+fn candidates(source: &Path, params: Params, cache_dir: Option<&Path>) -> Vec<PathBuf> {
+    let name = source
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name
+        .strip_suffix(".gz")
+        .unwrap_or(&name)
+        .rsplit_once('.')
+        .map_or(name.as_str(), |(s, _)| s)
+        .to_owned();
+    let suffix = format!("n{}d{}.lsb", params.n, params.depth);
+    let canonical = std::fs::canonicalize(source).unwrap_or_else(|_| source.to_owned());
+    let path_hash = xxhash_rust::xxh3::xxh3_64(canonical.as_os_str().as_encoded_bytes());
+    let in_cache = |dir: &Path| dir.join(format!("{stem}-{path_hash:016x}.{suffix}"));
+    match cache_dir {
+        Some(d) => vec![in_cache(d)],
+        None => {
+            let mut v = vec![source.with_file_name(format!("{stem}.{suffix}"))];
+            v.extend(user_cache_dir().map(|d| in_cache(&d)));
+            v
+        }
+    }
+}

@@ -1,0 +1,395 @@
+//! A scene: camera, lights, materials, the baked assets its instances use, and
+//! each instance's transform per animation frame.
+//!
+//! Loading resolves only the meshes some instance uses (others are neither
+//! baked nor opened) and keeps each asset mapped once however many instances
+//! share it.
+
+pub mod cache;
+pub mod desc;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glam::{DAffine3, DMat3, DQuat, DVec3, Vec3};
+
+use crate::bake::Params;
+use crate::format::Asset;
+use desc::{AnimationDesc, LightDesc, RotationDesc, ScaleDesc, SceneDesc, TransformDesc};
+
+/// A pinhole camera.
+#[derive(Debug, Clone, Copy)]
+pub struct Camera {
+    pub eye: Vec3,
+    pub target: Vec3,
+    pub up: Vec3,
+    /// Vertical field of view, degrees.
+    pub fov: f32,
+    pub width: u32,
+    pub height: u32,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub enum Light {
+    /// `power` = colour × intensity, divided by the squared distance.
+    Point {
+        position: Vec3,
+        power: Vec3,
+        range: f32,
+    },
+    /// `towards` points from the scene to the light (unit length).
+    Directional { towards: Vec3, radiance: Vec3 },
+}
+
+/// An asset some instance uses.
+pub struct SceneAsset {
+    pub name: String,
+    pub asset: Asset,
+    pub origin: cache::Origin,
+}
+
+/// Motion over the frames; see [`desc::AnimationDesc`].
+#[derive(Debug, Clone)]
+pub enum Animation {
+    Velocity {
+        linear: DVec3,
+        axis: DVec3,
+        radians: f64,
+        pivot: DVec3,
+    },
+    Keyframes(Vec<(f64, DVec3, DQuat, DVec3)>),
+}
+
+/// One placement of an asset.
+#[derive(Debug, Clone)]
+pub struct Instance {
+    pub asset: u32,
+    pub material: u32,
+    /// Source-mesh coordinates → world at frame 0.
+    pub transform: DAffine3,
+    pub animation: Option<Animation>,
+}
+
+/// Seconds per loading phase.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LoadTimes {
+    pub parse: f64,
+    /// Hashing sources to check cached bakes.
+    pub check: f64,
+    pub bake: f64,
+    pub open: f64,
+}
+
+pub struct Scene {
+    pub path: PathBuf,
+    pub camera: Camera,
+    /// Resolved against the scene file's folder.
+    pub output: PathBuf,
+    pub background: Vec3,
+    pub ambient: f32,
+    pub frames: u32,
+    pub lights: Vec<Light>,
+    /// Diffuse albedo per material; the last one is the default grey.
+    pub materials: Vec<Vec3>,
+    pub assets: Vec<SceneAsset>,
+    pub instances: Vec<Instance>,
+    pub times: LoadTimes,
+}
+
+/// Options for [`Scene::load`].
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    /// Replaces the default places of cached bakes.
+    pub cache_dir: Option<PathBuf>,
+}
+
+impl Scene {
+    /// Reads a scene file and opens (baking where needed) the assets it uses.
+    pub fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str)) -> Result<Scene> {
+        let t = Instant::now();
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading scene {}", path.display()))?;
+        let desc = SceneDesc::parse(&text, path)?;
+        let parse = t.elapsed().as_secs_f64();
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Self::from_desc(desc, path, dir, opts, parse, on_bake)
+    }
+
+    fn from_desc(
+        desc: SceneDesc,
+        path: &Path,
+        dir: &Path,
+        opts: &LoadOptions,
+        parse: f64,
+        on_bake: &mut dyn FnMut(&str),
+    ) -> Result<Scene> {
+        let mut times = LoadTimes {
+            parse,
+            ..LoadTimes::default()
+        };
+        let c = &desc.camera;
+        let camera = Camera {
+            eye: c.eye.into(),
+            target: c.target.into(),
+            up: c.up.into(),
+            fov: c.fov,
+            width: c.width,
+            height: c.height,
+        };
+        let lights = desc
+            .lights
+            .iter()
+            .map(|l| match *l {
+                LightDesc::Point {
+                    position,
+                    color,
+                    intensity,
+                    range,
+                } => Light::Point {
+                    position: position.into(),
+                    power: Vec3::from(color) * intensity,
+                    range: range.unwrap_or(f32::INFINITY),
+                },
+                LightDesc::Directional {
+                    direction,
+                    color,
+                    intensity,
+                } => Light::Directional {
+                    towards: -Vec3::from(direction).normalize(),
+                    radiance: Vec3::from(color) * intensity,
+                },
+            })
+            .collect();
+        let material_names: Vec<&String> = desc.materials.keys().collect();
+        let mut materials: Vec<Vec3> = desc.materials.values().map(|m| m.color.into()).collect();
+        materials.push(Vec3::splat(0.8));
+        // Only meshes that an instance uses, in order of first use.
+        let mut used: Vec<&String> = Vec::new();
+        for inst in &desc.instances {
+            if !used.contains(&&inst.mesh) {
+                used.push(&inst.mesh);
+            }
+        }
+        let mut assets = Vec::with_capacity(used.len());
+        for name in &used {
+            let m = &desc.meshes[*name];
+            let params = (m.n.is_some() || m.depth.is_some()).then(|| {
+                let d = Params::default();
+                Params {
+                    n: m.n.unwrap_or(d.n),
+                    depth: m.depth.unwrap_or(d.depth),
+                }
+            });
+            let mesh_path = dir.join(&m.path);
+            let (asset, origin) =
+                cache::resolve(&mesh_path, params, opts.cache_dir.as_deref(), on_bake)
+                    .with_context(|| format!("{}: mesh {name:?}", path.display()))?;
+            times.check += origin.check_seconds;
+            times.bake += origin.bake_seconds;
+            times.open += origin.open_seconds;
+            assets.push(SceneAsset {
+                name: (*name).clone(),
+                asset,
+                origin,
+            });
+        }
+        let mut instances = Vec::with_capacity(desc.instances.len());
+        for (i, inst) in desc.instances.iter().enumerate() {
+            let at = |what: &str| format!("{}: instances[{i}]: {what}", path.display());
+            let asset = used.iter().position(|n| **n == inst.mesh).expect("used") as u32;
+            let material = match &inst.material {
+                Some(m) => material_names
+                    .iter()
+                    .position(|n| *n == m)
+                    .expect("checked"),
+                None => materials.len() - 1,
+            } as u32;
+            let transform = transform(&inst.transform).map_err(|e| anyhow::anyhow!(at(&e)))?;
+            let h = assets[asset as usize].asset.view().header;
+            let center = (Vec3::from(h.bounds_min) + Vec3::from(h.bounds_max)).as_dvec3() * 0.5
+                + DVec3::from(h.frame_offset);
+            let animation = inst
+                .animation
+                .as_ref()
+                .map(|a| animation(a, transform.transform_point3(center)))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!(at(&e)))?;
+            instances.push(Instance {
+                asset,
+                material,
+                transform,
+                animation,
+            });
+        }
+        Ok(Scene {
+            path: path.to_owned(),
+            camera,
+            output: dir.join(&desc.output),
+            background: desc.background.into(),
+            ambient: desc.ambient,
+            frames: desc.frames,
+            lights,
+            materials,
+            assets,
+            instances,
+            times,
+        })
+    }
+}
+
+impl Instance {
+    /// Source-mesh coordinates → world at `frame`.
+    pub fn at(&self, frame: f64) -> DAffine3 {
+        match &self.animation {
+            None => self.transform,
+            Some(Animation::Velocity {
+                linear,
+                axis,
+                radians,
+                pivot,
+            }) => {
+                let spin = DAffine3::from_translation(*pivot)
+                    * DAffine3::from_axis_angle(*axis, radians * frame)
+                    * DAffine3::from_translation(-*pivot);
+                DAffine3::from_translation(*linear * frame) * spin * self.transform
+            }
+            Some(Animation::Keyframes(keys)) => {
+                let i = keys.partition_point(|k| k.0 <= frame);
+                let (t, r, s) = if i == 0 {
+                    (keys[0].1, keys[0].2, keys[0].3)
+                } else if i == keys.len() {
+                    let k = &keys[i - 1];
+                    (k.1, k.2, k.3)
+                } else {
+                    let (a, b) = (&keys[i - 1], &keys[i]);
+                    let w = (frame - a.0) / (b.0 - a.0);
+                    (a.1.lerp(b.1, w), a.2.slerp(b.2, w), a.3.lerp(b.3, w))
+                };
+                DAffine3::from_scale_rotation_translation(s, r, t) * self.transform
+            }
+        }
+    }
+}
+
+fn rotation(r: &RotationDesc) -> Result<DQuat, String> {
+    let q = match *r {
+        RotationDesc::Quat(q) => {
+            let q = DQuat::from_array(q.map(f64::from));
+            if !(q.length() > 0.0 && q.is_finite()) {
+                return Err(format!("rotation quaternion {q:?} is zero or not finite"));
+            }
+            q.normalize()
+        }
+        RotationDesc::Euler(e) => {
+            let [x, y, z] = e.map(|d| f64::from(d).to_radians());
+            DQuat::from_euler(glam::EulerRot::ZYX, z, y, x)
+        }
+        RotationDesc::AxisAngle { axis, degrees } => {
+            let a = Vec3::from(axis).as_dvec3();
+            if !(a.length() > 0.0 && a.is_finite()) {
+                return Err(format!("rotation axis {axis:?} is zero or not finite"));
+            }
+            DQuat::from_axis_angle(a.normalize(), f64::from(degrees).to_radians())
+        }
+    };
+    if !q.is_finite() {
+        return Err("rotation is not finite".into());
+    }
+    Ok(q)
+}
+
+fn scale(s: Option<ScaleDesc>) -> DVec3 {
+    match s {
+        None => DVec3::ONE,
+        Some(ScaleDesc::Uniform(u)) => DVec3::splat(u.into()),
+        Some(ScaleDesc::PerAxis(v)) => Vec3::from(v).as_dvec3(),
+    }
+}
+
+fn trs(
+    t: Option<[f32; 3]>,
+    r: Option<&RotationDesc>,
+    s: Option<ScaleDesc>,
+) -> Result<(DVec3, DQuat, DVec3), String> {
+    let t = t.map_or(DVec3::ZERO, |t| Vec3::from(t).as_dvec3());
+    let r = r.map(rotation).transpose()?.unwrap_or(DQuat::IDENTITY);
+    Ok((t, r, scale(s)))
+}
+
+/// A transform that maps space to space invertibly and finitely.
+fn transform(t: &TransformDesc) -> Result<DAffine3, String> {
+    let m = match t.matrix {
+        Some(rows) => {
+            if rows[3] != [0.0, 0.0, 0.0, 1.0] {
+                return Err(format!(
+                    "transform.matrix: last row {:?} must be [0, 0, 0, 1] (affine)",
+                    rows[3]
+                ));
+            }
+            let col =
+                |j: usize| DVec3::new(rows[0][j].into(), rows[1][j].into(), rows[2][j].into());
+            DAffine3::from_mat3_translation(DMat3::from_cols(col(0), col(1), col(2)), col(3))
+        }
+        None => {
+            let (tr, r, s) = trs(t.translation, t.rotation.as_ref(), t.scale)?;
+            DAffine3::from_scale_rotation_translation(s, r, tr)
+        }
+    };
+    check_affine(&m)?;
+    Ok(m)
+}
+
+/// Rejects non-finite and (numerically) singular transforms.
+pub fn check_affine(m: &DAffine3) -> Result<(), String> {
+    let l = m.matrix3;
+    if !(l.is_finite() && m.translation.is_finite()) {
+        return Err("transform is not finite".into());
+    }
+    let scale = l.x_axis.length() * l.y_axis.length() * l.z_axis.length();
+    if !(l.determinant().abs() > 1e-9 * scale) || scale == 0.0 {
+        return Err(format!(
+            "transform is singular (determinant {:e}); it must map space onto space",
+            l.determinant()
+        ));
+    }
+    Ok(())
+}
+
+fn animation(a: &AnimationDesc, pivot: DVec3) -> Result<Animation, String> {
+    match a {
+        AnimationDesc::Velocity {
+            linear,
+            axis,
+            degrees,
+        } => {
+            let axis = Vec3::from(*axis).as_dvec3();
+            let linear = Vec3::from(*linear).as_dvec3();
+            if !(linear.is_finite() && degrees.is_finite()) {
+                return Err("animation velocity is not finite".into());
+            }
+            if *degrees != 0.0 && !(axis.length() > 0.0 && axis.is_finite()) {
+                return Err(format!("animation axis {axis:?} is zero or not finite"));
+            }
+            Ok(Animation::Velocity {
+                linear,
+                axis: axis.normalize_or(DVec3::Y),
+                radians: f64::from(*degrees).to_radians(),
+                pivot,
+            })
+        }
+        AnimationDesc::Keyframes(keys) => keys
+            .iter()
+            .map(|k| {
+                if !k.frame.is_finite() {
+                    return Err("keyframe frame is not finite".to_string());
+                }
+                let (t, r, s) = trs(k.translation, k.rotation.as_ref(), k.scale)?;
+                check_affine(&DAffine3::from_scale_rotation_translation(s, r, t))
+                    .map_err(|e| format!("keyframe at frame {}: {e}", k.frame))?;
+                Ok((f64::from(k.frame), t, r, s))
+            })
+            .collect::<Result<Vec<_>, String>>()
+            .map(Animation::Keyframes),
+    }
+}
