@@ -12,9 +12,11 @@
 pub mod bake;
 pub mod format;
 pub mod geom;
+pub mod image_error;
 pub mod linespace;
 pub mod mesh;
 pub mod ntree;
+pub mod plot;
 pub mod rays;
 pub mod render;
 pub mod scene;

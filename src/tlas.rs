@@ -21,7 +21,9 @@
 //! missed by more than that slack is never reported. Because a parent's box
 //! is the exact union of its children's and rounding is monotone, the BVH
 //! visits exactly the boxes that this same test accepts one by one. A box
-//! with a NaN coordinate is treated as empty: never hit.
+//! with a NaN coordinate is treated as empty: never hit. Rays need a finite
+//! origin and `tmin >= 0`; others (NaN included) never panic, but what they
+//! visit is unspecified.
 
 use std::cell::Cell;
 
@@ -257,7 +259,7 @@ impl Tlas {
         };
         let mut t = Tlas { kind, nodes, len };
         if kind == TlasKind::Bvh {
-            t.refit_inner();
+            t.refit_bvh(None);
         }
         t
     }
@@ -275,28 +277,26 @@ impl Tlas {
                     n.max = b.max.into();
                 }
             }
-            TlasKind::Bvh => {
-                for n in self.nodes.iter_mut().filter(|n| n.count != 0) {
-                    let b = boxes[n.a as usize].sanitized();
-                    n.min = b.min.into();
-                    n.max = b.max.into();
-                }
-                self.refit_inner();
-            }
+            TlasKind::Bvh => self.refit_bvh(Some(boxes)),
         }
     }
 
-    /// Inner boxes from leaves: children come after parents, so one reverse
-    /// sweep sees every child before its parent.
-    fn refit_inner(&mut self) {
+    /// One reverse sweep: children come after their parent, so each child is
+    /// done before its parent takes the union. Leaves take `boxes` if given.
+    fn refit_bvh(&mut self, boxes: Option<&[Aabb]>) {
         for i in (0..self.nodes.len()).rev() {
             let n = self.nodes[i];
-            if n.count == 0 {
+            let b = if n.count != 0 {
+                match boxes {
+                    Some(boxes) => boxes[n.a as usize].sanitized(),
+                    None => continue,
+                }
+            } else {
                 let c = n.a as usize;
-                let b = self.nodes[c].aabb().union(self.nodes[c + 1].aabb());
-                self.nodes[i].min = b.min.into();
-                self.nodes[i].max = b.max.into();
-            }
+                self.nodes[c].aabb().union(self.nodes[c + 1].aabb())
+            };
+            self.nodes[i].min = b.min.into();
+            self.nodes[i].max = b.max.into();
         }
     }
 
@@ -1129,6 +1129,27 @@ mod tests {
                 })
                 .collect(),
         ];
+        // Exponentially spaced, growing boxes: SAH peels them off one at a
+        // time; without the depth bound these trees reach depth 64 and 65.
+        sets.push(
+            (0..250)
+                .map(|i| Aabb {
+                    min: Vec3::ZERO,
+                    max: Vec3::splat(2f32.powi(i - 125)),
+                })
+                .collect(),
+        );
+        sets.push(
+            (0..250)
+                .map(|i| {
+                    let c = 2f32.powi(i - 125);
+                    Aabb {
+                        min: Vec3::new(c, 0.0, 0.0),
+                        max: Vec3::splat(c),
+                    }
+                })
+                .collect(),
+        );
         let mut mixed = random_boxes(&mut rng, 60);
         mixed[3].min.x = f32::NAN;
         mixed[7].max = Vec3::NAN;
@@ -1164,39 +1185,113 @@ mod tests {
             }
         }
         // A NaN ray must not panic either.
-        let bvh = Tlas::build(TlasKind::Bvh, &sets[3]);
+        let bvh = Tlas::build(TlasKind::Bvh, &sets[5]);
         bvh.closest(Vec3::NAN, Vec3::X, 0.0, f32::INFINITY, |_, t| t);
         bvh.any(Vec3::ZERO, Vec3::NAN, f32::NAN, f32::NAN, |_| false);
         bvh.closest(Vec3::ZERO, Vec3::X, 0.0, f32::INFINITY, |_, _| f32::NAN);
     }
 
-    /// Front to back: the List kind visits in entry order, and the BVH with a
-    /// shrinking visit tests fewer instances than there are hits, on average.
+    /// Rays aimed at points on box edges and corners graze them: every box the
+    /// f64 reference hits (no band) must be reported, by `hit` and the trees.
+    #[test]
+    fn conservative_at_edges() {
+        let mut rng = Rng(0x0bad_5eed);
+        let (mut grazing, mut total) = (0, 0);
+        for _ in 0..20 {
+            let boxes = random_boxes(&mut rng, 50);
+            let bvh = Tlas::build(TlasKind::Bvh, &boxes);
+            for _ in 0..400 {
+                let b = boxes[rng.below(50) as usize];
+                let mut p = Vec3::ZERO;
+                let free = rng.below(4) as usize; // 3: a corner
+                for k in 0..3 {
+                    p[k] = if k == free {
+                        rng.f(b.min[k], b.max[k])
+                    } else if rng.below(2) == 0 {
+                        b.min[k]
+                    } else {
+                        b.max[k]
+                    };
+                }
+                let o = Vec3::new(
+                    rng.f(-150.0, 150.0),
+                    rng.f(-150.0, 150.0),
+                    rng.f(-150.0, 150.0),
+                );
+                let q = Q {
+                    o,
+                    d: p - o,
+                    tmin: 0.0,
+                    tmax: f32::INFINITY,
+                };
+                let ids = visited(&bvh, &q);
+                for (i, b) in boxes.iter().enumerate() {
+                    let Some((t0, t1)) = exact(b, &q) else {
+                        continue;
+                    };
+                    if t0 <= t1 {
+                        total += 1;
+                        let h = b.hit(q.o, q.d.recip(), q.tmin, q.tmax);
+                        assert!(h.is_some(), "box {i} {b:?} {q:?} {t0} {t1}");
+                        assert!(ids.binary_search(&(i as u32)).is_ok());
+                        grazing += usize::from(h.unwrap().0 > h.unwrap().1);
+                    }
+                }
+            }
+        }
+        // The slack is what keeps these: without it they would be misses.
+        assert!(grazing > 0, "no grazing case among {total} hits");
+    }
+
+    /// Front to back: the List kind visits in entry order, and in a lattice
+    /// of boxes the BVH with a shrinking visit touches few of the boxes hit.
     #[test]
     fn near_first() {
         let mut rng = Rng(99);
-        let boxes = random_boxes(&mut rng, 400);
+        let mut boxes = Vec::new();
+        for x in 0..12 {
+            for y in 0..12 {
+                for z in 0..12 {
+                    let c = Vec3::new(x as f32, y as f32, z as f32);
+                    boxes.push(Aabb {
+                        min: c,
+                        max: c + 0.8,
+                    });
+                }
+            }
+        }
         let bvh = Tlas::build(TlasKind::Bvh, &boxes);
         let list = Tlas::build(TlasKind::List, &boxes);
-        let (mut hits, mut calls) = (0, 0);
+        let (mut hits, mut calls, mut list_calls) = (0, 0, 0);
         for _ in 0..300 {
-            let q = random_ray(&mut rng, &boxes);
+            let o = Vec3::new(rng.f(-30.0, 42.0), rng.f(-30.0, 42.0), -30.0);
+            let p = Vec3::new(rng.f(0.0, 12.0), rng.f(0.0, 12.0), rng.f(0.0, 12.0));
+            let q = Q {
+                o,
+                d: p - o,
+                tmin: 0.0,
+                tmax: f32::INFINITY,
+            };
             let inv = q.d.recip();
+            let entry = |i: u32| boxes[i as usize].hit(q.o, inv, q.tmin, q.tmax).unwrap().0;
             let mut last = f32::NEG_INFINITY;
             list.closest(q.o, q.d, q.tmin, q.tmax, |i, tm| {
-                let e = boxes[i as usize].hit(q.o, inv, q.tmin, q.tmax).unwrap().0;
-                assert!(e >= last);
-                last = e;
+                assert!(entry(i) >= last);
+                last = entry(i);
                 tm
             });
             hits += brute(&boxes, &q).len();
-            closest_t(&bvh, &boxes, &q);
             bvh.closest(q.o, q.d, q.tmin, q.tmax, |i, tm| {
                 calls += 1;
-                let e = boxes[i as usize].hit(q.o, inv, q.tmin, q.tmax).unwrap().0;
-                e.min(tm)
+                entry(i).min(tm)
+            });
+            list.closest(q.o, q.d, q.tmin, q.tmax, |i, tm| {
+                list_calls += 1;
+                entry(i).min(tm)
             });
         }
-        assert!(calls < hits, "{calls} visits for {hits} box hits");
+        assert!(hits > 2000, "{hits}");
+        assert!(list_calls <= 300, "the list stops after its first hit");
+        assert!(calls * 4 < hits, "{calls} visits for {hits} box hits");
     }
 }

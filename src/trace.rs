@@ -104,6 +104,16 @@ pub enum Shadow {
     Shaft { level: u32, near: f32 },
 }
 
+impl std::fmt::Display for Shadow {
+    /// The command-line spelling: `exact` or `approx:L,near=X`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Shadow::Exact => write!(f, "exact"),
+            Shadow::Shaft { level, near } => write!(f, "approx:{level},near={near}"),
+        }
+    }
+}
+
 /// Per-ray setup shared by every query kind.
 struct Setup {
     pr: Prepared,

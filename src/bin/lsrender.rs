@@ -361,7 +361,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         "scene": path,
         "accel": format!("{:?}", mode).to_lowercase(),
         "tlas": format!("{:?}", a.scene_args.tlas_kind()).to_lowercase(),
-        "shadows": format!("{:?}", a.shadows),
+        "shadows": a.shadows.to_string(),
         "threads": rayon::current_num_threads(),
         "width": w,
         "height": h,

@@ -135,11 +135,12 @@ pub struct InstanceDesc {
 }
 
 /// Translation, rotation and scale (applied as T·R·S), or a full matrix.
+/// Double precision, so a transform written out reads back exactly.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TransformDesc {
     #[serde(default)]
-    pub translation: Option<[f32; 3]>,
+    pub translation: Option<[f64; 3]>,
     #[serde(default)]
     pub rotation: Option<RotationDesc>,
     #[serde(default)]
@@ -147,24 +148,24 @@ pub struct TransformDesc {
     /// Rows of a 4×4 affine matrix (the last row must be 0 0 0 1); excludes
     /// the three fields above.
     #[serde(default)]
-    pub matrix: Option<[[f32; 4]; 4]>,
+    pub matrix: Option<[[f64; 4]; 4]>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
 pub enum RotationDesc {
     /// Unit quaternion `(x, y, z, w)` (normalised on load).
-    Quat([f32; 4]),
+    Quat([f64; 4]),
     /// Degrees about x, then y, then z (extrinsic).
-    Euler([f32; 3]),
+    Euler([f64; 3]),
     /// Degrees about an axis.
-    AxisAngle { axis: [f32; 3], degrees: f32 },
+    AxisAngle { axis: [f64; 3], degrees: f64 },
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(untagged)]
 pub enum ScaleDesc {
-    Uniform(f32),
-    PerAxis([f32; 3]),
+    Uniform(f64),
+    PerAxis([f64; 3]),
 }
 
 /// Motion of an instance over the frames, on top of its transform.
@@ -175,27 +176,27 @@ pub enum AnimationDesc {
     /// instance's position, then a translation.
     Velocity {
         #[serde(default)]
-        linear: [f32; 3],
+        linear: [f64; 3],
         #[serde(default = "default_axis")]
-        axis: [f32; 3],
+        axis: [f64; 3],
         #[serde(default)]
-        degrees: f32,
+        degrees: f64,
     },
     /// Transforms at given frames, interpolated linearly (rotations by slerp)
     /// and held constant before the first and after the last key.
     Keyframes(Vec<KeyDesc>),
 }
 
-fn default_axis() -> [f32; 3] {
+fn default_axis() -> [f64; 3] {
     [0.0, 1.0, 0.0]
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KeyDesc {
-    pub frame: f32,
+    pub frame: f64,
     #[serde(default)]
-    pub translation: Option<[f32; 3]>,
+    pub translation: Option<[f64; 3]>,
     #[serde(default)]
     pub rotation: Option<RotationDesc>,
     #[serde(default)]

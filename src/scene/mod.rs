@@ -275,22 +275,22 @@ impl Instance {
 fn rotation(r: &RotationDesc) -> Result<DQuat, String> {
     let q = match *r {
         RotationDesc::Quat(q) => {
-            let q = DQuat::from_array(q.map(f64::from));
+            let q = DQuat::from_array(q);
             if !(q.length() > 0.0 && q.is_finite()) {
                 return Err(format!("rotation quaternion {q:?} is zero or not finite"));
             }
             q.normalize()
         }
         RotationDesc::Euler(e) => {
-            let [x, y, z] = e.map(|d| f64::from(d).to_radians());
+            let [x, y, z] = e.map(f64::to_radians);
             DQuat::from_euler(glam::EulerRot::ZYX, z, y, x)
         }
         RotationDesc::AxisAngle { axis, degrees } => {
-            let a = Vec3::from(axis).as_dvec3();
+            let a = DVec3::from(axis);
             if !(a.length() > 0.0 && a.is_finite()) {
                 return Err(format!("rotation axis {axis:?} is zero or not finite"));
             }
-            DQuat::from_axis_angle(a.normalize(), f64::from(degrees).to_radians())
+            DQuat::from_axis_angle(a.normalize(), degrees.to_radians())
         }
     };
     if !q.is_finite() {
@@ -302,17 +302,17 @@ fn rotation(r: &RotationDesc) -> Result<DQuat, String> {
 fn scale(s: Option<ScaleDesc>) -> DVec3 {
     match s {
         None => DVec3::ONE,
-        Some(ScaleDesc::Uniform(u)) => DVec3::splat(u.into()),
-        Some(ScaleDesc::PerAxis(v)) => Vec3::from(v).as_dvec3(),
+        Some(ScaleDesc::Uniform(u)) => DVec3::splat(u),
+        Some(ScaleDesc::PerAxis(v)) => DVec3::from(v),
     }
 }
 
 fn trs(
-    t: Option<[f32; 3]>,
+    t: Option<[f64; 3]>,
     r: Option<&RotationDesc>,
     s: Option<ScaleDesc>,
 ) -> Result<(DVec3, DQuat, DVec3), String> {
-    let t = t.map_or(DVec3::ZERO, |t| Vec3::from(t).as_dvec3());
+    let t = t.map_or(DVec3::ZERO, DVec3::from);
     let r = r.map(rotation).transpose()?.unwrap_or(DQuat::IDENTITY);
     Ok((t, r, scale(s)))
 }
@@ -363,8 +363,8 @@ fn animation(a: &AnimationDesc, pivot: DVec3) -> Result<Animation, String> {
             axis,
             degrees,
         } => {
-            let axis = Vec3::from(*axis).as_dvec3();
-            let linear = Vec3::from(*linear).as_dvec3();
+            let axis = DVec3::from(*axis);
+            let linear = DVec3::from(*linear);
             if !(linear.is_finite() && degrees.is_finite()) {
                 return Err("animation velocity is not finite".into());
             }
@@ -374,7 +374,7 @@ fn animation(a: &AnimationDesc, pivot: DVec3) -> Result<Animation, String> {
             Ok(Animation::Velocity {
                 linear,
                 axis: axis.normalize_or(DVec3::Y),
-                radians: f64::from(*degrees).to_radians(),
+                radians: degrees.to_radians(),
                 pivot,
             })
         }
@@ -387,7 +387,7 @@ fn animation(a: &AnimationDesc, pivot: DVec3) -> Result<Animation, String> {
                 let (t, r, s) = trs(k.translation, k.rotation.as_ref(), k.scale)?;
                 check_affine(&DAffine3::from_scale_rotation_translation(s, r, t))
                     .map_err(|e| format!("keyframe at frame {}: {e}", k.frame))?;
-                Ok((f64::from(k.frame), t, r, s))
+                Ok((k.frame, t, r, s))
             })
             .collect::<Result<Vec<_>, String>>()
             .map(Animation::Keyframes),

@@ -1,0 +1,401 @@
+//! Scenes end to end: every bundled scene renders; local, global and brute
+//! force agree per pixel; animation equals the static scene of its frame;
+//! shadow rays never hit the surface they leave; bad scene files fail clearly;
+//! bakes are cached and re-baked when stale.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use glam::DAffine3;
+use linespace::bake::Params;
+use linespace::render::world::{bake_global, Mode, World};
+use linespace::render::{self, Frame};
+use linespace::scene::{LoadOptions, Scene};
+use linespace::tlas::TlasKind;
+use linespace::trace::Shadow;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// Bakes of test scenes are cached here, never in `../shared/data`.
+fn opts() -> LoadOptions {
+    LoadOptions {
+        cache_dir: Some(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bakes")),
+    }
+}
+
+fn load(path: &Path) -> Scene {
+    Scene::load(path, &opts(), &mut |_| {}).unwrap_or_else(|e| panic!("{e:#}"))
+}
+
+fn load_sized(path: &Path, w: u32, h: u32) -> Scene {
+    let mut s = load(path);
+    s.camera.width = w;
+    s.camera.height = h;
+    s
+}
+
+fn global_params() -> Params {
+    Params { n: 6, depth: 3 }
+}
+
+fn render_at(scene: &Scene, mode: Mode, tlas: TlasKind, frame: f64, shadow: Shadow) -> Frame {
+    let global =
+        (mode == Mode::Global).then(|| bake_global(scene, frame, global_params()).unwrap());
+    let world = World::new(scene, mode, tlas, frame, global);
+    render::render(&world, &scene.camera, shadow).unwrap()
+}
+
+/// Whether a scene reads real meshes from `../shared/data`.
+fn needs_shared_data(path: &Path) -> bool {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .contains("shared/data/")
+}
+
+fn scene_files() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    let mut dirs = vec![PathBuf::from(ROOT).join("scenes")];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|e| e == "ron") {
+                v.push(p);
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+#[test]
+fn every_scene_renders() {
+    let files = scene_files();
+    assert!(files.iter().any(|f| f.ends_with("default.ron")));
+    for f in files {
+        if needs_shared_data(&f) && common::data_dir(&format!("scene {}", f.display())).is_none() {
+            continue;
+        }
+        let scene = load_sized(&f, 40, 30);
+        let last = (scene.frames - 1) as f64;
+        for frame in [0.0, last] {
+            let img = render_at(&scene, Mode::Local, TlasKind::Bvh, frame, Shadow::Exact);
+            let hits = img.hits.iter().filter(|h| h.is_some()).count();
+            assert!(hits > 0, "{}: frame {frame}: nothing visible", f.display());
+            assert!(
+                img.color
+                    .iter()
+                    .all(|c| c.is_finite() && c.min_element() >= 0.0),
+                "{}: bad colour",
+                f.display()
+            );
+        }
+    }
+}
+
+/// A scene of mirrored, rotated, non-uniformly scaled, tiny, huge and far
+/// instances of the bundled meshes.
+fn transforms_scene(dir: &Path) -> PathBuf {
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let text = format!(
+        r#"Scene(
+    camera: (eye: (0, 2, 9), target: (0, 0, 0), fov: 50, width: 64, height: 48),
+    lights: [
+        Point(position: (3, 6, 5), intensity: 60),
+        Directional(direction: (0.3, -1, -0.2)),
+    ],
+    meshes: {{
+        "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 3),
+        "sphere": (path: "{meshes}/sphere.obj", n: 5, depth: 2),
+        "plane": (path: "{meshes}/plane.obj", n: 3, depth: 2),
+    }},
+    instances: [
+        (mesh: "plane", transform: (translation: (0, -1.5, 0), scale: (6, 1, 6))),
+        (mesh: "knot", transform: (scale: (0.4, 0.7, 0.3), rotation: AxisAngle(axis: (1, 1, 0), degrees: 37))),
+        (mesh: "knot", transform: (translation: (-2.5, 0, 1), scale: (-0.3, 0.3, 0.3))),
+        (mesh: "knot", transform: (translation: (2.5, 0, 1), rotation: Quat((0.2, 0.1, 0.3, 0.9)), scale: 0.35)),
+        (mesh: "sphere", transform: (translation: (0, 1.6, 2), scale: (1.5, 0.2, 0.6))),
+        (mesh: "sphere", transform: (translation: (1.2, -1, 3), scale: 0.00002)),
+        (mesh: "sphere", transform: (translation: (0, 0, -4000), scale: 3000)),
+        (mesh: "sphere", transform: (matrix: ((0.4, 0.3, 0, -1), (0, 0.5, 0, -1), (0.1, 0, 0.6, 3), (0, 0, 0, 1)))),
+    ],
+)"#
+    );
+    let p = dir.join("transforms.ron");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn default_scene() -> PathBuf {
+    PathBuf::from(ROOT).join("scenes/default.ron")
+}
+
+/// Per pixel: the same instance and triangle, and the same shadow decisions.
+fn assert_same(a: &Frame, b: &Frame, what: &str) {
+    let diff = a.hits.iter().zip(&b.hits).filter(|(x, y)| x != y).count();
+    assert_eq!(diff, 0, "{what}: {diff} pixels see a different triangle");
+    let diff = a
+        .shadowed
+        .iter()
+        .zip(&b.shadowed)
+        .filter(|(x, y)| x != y)
+        .count();
+    assert_eq!(diff, 0, "{what}: {diff} shadow decisions differ");
+    assert_eq!(a.color, b.color, "{what}: colours differ");
+}
+
+#[test]
+fn local_and_brute_agree_per_pixel_and_global_nearly() {
+    let dir = tempfile::tempdir().unwrap();
+    for path in [default_scene(), transforms_scene(dir.path())] {
+        let scene = load_sized(&path, 96, 72);
+        let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
+        assert!(brute.hits.iter().filter(|h| h.is_some()).count() > 96 * 72 / 4);
+        assert!(brute.shadowed.iter().any(|&s| s));
+        for tlas in [TlasKind::Bvh, TlasKind::List] {
+            let local = render_at(&scene, Mode::Local, tlas, 0.0, Shadow::Exact);
+            assert_same(
+                &local,
+                &brute,
+                &format!("{}: local {tlas:?} vs brute", path.display()),
+            );
+        }
+        // The global baseline traces world-space copies of the triangles,
+        // rounded once more: it may differ from the instanced scene only
+        // where a ray passes within rounding of an edge.
+        let global = render_at(&scene, Mode::Global, TlasKind::Bvh, 0.0, Shadow::Exact);
+        let hits = global
+            .hits
+            .iter()
+            .zip(&brute.hits)
+            .filter(|(x, y)| x != y)
+            .count();
+        let shadows = global
+            .shadowed
+            .iter()
+            .zip(&brute.shadowed)
+            .filter(|(x, y)| x != y)
+            .count();
+        let n = global.hits.len();
+        assert!(
+            hits * 500 <= n && shadows * 500 <= n,
+            "{}: global differs from brute in {hits} hits and {shadows} shadow decisions of {n} pixels",
+            path.display()
+        );
+    }
+}
+
+/// Writes an instance transform as an exact RON matrix.
+fn ron_matrix(m: &DAffine3) -> String {
+    let c = m.matrix3;
+    let t = m.translation;
+    format!(
+        "matrix: (({:?}, {:?}, {:?}, {:?}), ({:?}, {:?}, {:?}, {:?}), ({:?}, {:?}, {:?}, {:?}), (0, 0, 0, 1))",
+        c.x_axis.x, c.y_axis.x, c.z_axis.x, t.x,
+        c.x_axis.y, c.y_axis.y, c.z_axis.y, t.y,
+        c.x_axis.z, c.y_axis.z, c.z_axis.z, t.z,
+    )
+}
+
+#[test]
+fn animated_frame_equals_static_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let head = format!(
+        r#"camera: (eye: (0, 3, 10), target: (0, 0, 0), width: 64, height: 48),
+    lights: [Point(position: (2, 6, 4), intensity: 50)],
+    meshes: {{ "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 2), "sphere": (path: "{meshes}/sphere.obj", n: 4, depth: 2) }},"#
+    );
+    let animated = format!(
+        r#"Scene({head}
+    frames: 10,
+    instances: [
+        (mesh: "knot", transform: (scale: 0.5), animation: Velocity(axis: (1, 0, 0), degrees: 9)),
+        (mesh: "sphere", transform: (translation: (-3, 0, 0)), animation: Velocity(linear: (0.4, 0, 0))),
+        (mesh: "sphere", transform: (translation: (0, -2, 0)), animation: Keyframes([
+            (frame: 0, scale: 1),
+            (frame: 4, translation: (0, 1, 0), rotation: Euler((0, 0, 30)), scale: (2, 1, 1)),
+            (frame: 20, translation: (1, 1, 0)),
+        ])),
+    ],
+)"#
+    );
+    let ap = dir.path().join("animated.ron");
+    std::fs::write(&ap, animated).unwrap();
+    let scene = load(&ap);
+    let k = 7.0;
+    let instances: Vec<String> = scene
+        .instances
+        .iter()
+        .map(|i| {
+            let mesh = &scene.assets[i.asset as usize].name;
+            format!("(mesh: {mesh:?}, transform: ({})),", ron_matrix(&i.at(k)))
+        })
+        .collect();
+    let sp = dir.path().join("static.ron");
+    std::fs::write(
+        &sp,
+        format!("Scene({head}\n instances: [{}])", instances.join("\n")),
+    )
+    .unwrap();
+    let still = load(&sp);
+    // The animated world is built at frame 0 and moved frame by frame.
+    let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+    for f in 1..=7 {
+        world.update(f as f64, None);
+    }
+    let moved = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
+    let fixed = render_at(&still, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+    assert!(moved.hits.iter().filter(|h| h.is_some()).count() > 100);
+    assert_same(&moved, &fixed, "frame 7 vs static");
+    // And the frame really moved things.
+    let first = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+    assert_ne!(first.hits, moved.hits);
+}
+
+#[test]
+fn shadow_rays_never_hit_the_triangle_they_leave() {
+    let dir = tempfile::tempdir().unwrap();
+    for path in [default_scene(), transforms_scene(dir.path())] {
+        let scene = load_sized(&path, 160, 120);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+        let cam = render::Pinhole::new(&scene.camera);
+        let (mut tried, mut acne) = (0, 0);
+        for y in 0..scene.camera.height {
+            for x in 0..scene.camera.width {
+                let (o, d) = cam.ray(x, y);
+                let Some(hit) = world.closest_hit(o, d, 0.0, f32::INFINITY).unwrap() else {
+                    continue;
+                };
+                let s = world.surface(&hit, d);
+                for l in &scene.lights {
+                    let to = match *l {
+                        linespace::scene::Light::Point { position, .. } => position - s.spawn(),
+                        linespace::scene::Light::Directional { towards, .. } => towards,
+                    };
+                    if s.normal.dot(to) <= 0.0 {
+                        continue;
+                    }
+                    tried += 1;
+                    if let Some(h) = world
+                        .closest_hit(s.spawn(), to, 0.0, f32::INFINITY)
+                        .unwrap()
+                    {
+                        if (h.instance, h.prim) == (hit.instance, hit.prim) {
+                            acne += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(tried > 10_000, "{tried}");
+        assert_eq!(
+            acne,
+            0,
+            "{}: {acne} of {tried} shadow rays hit their own triangle",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn bad_scene_files_fail_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let knot = format!("{ROOT}/scenes/meshes/torus-knot.obj");
+    let scene = |camera: &str, mesh: &str, transform: &str| {
+        format!(
+            r#"Scene(
+    camera: ({camera}),
+    meshes: {{ "m": ({mesh}) }},
+    instances: [ (mesh: "m", transform: ({transform})) ],
+)"#
+        )
+    };
+    let cam = "eye: (0, 0, 5), target: (0, 0, 0)";
+    let ok_mesh = format!("path: {knot:?}, n: 3, depth: 1");
+    let cases = [
+        (scene(cam, &ok_mesh, "scael: 2"), "bad.ron:4:47: Unexpected field named `scael`"),
+        (scene(cam, "path: \"nowhere.obj\"", ""), "nowhere.obj"),
+        (scene(cam, &ok_mesh, "scale: NaN"), "transform is not finite"),
+        (scene(cam, &ok_mesh, "scale: (1, 0, 1)"), "transform is singular"),
+        (scene(&format!("{cam}, width: 0"), &ok_mesh, ""), "camera resolution 0x480"),
+        (scene("eye: (0, 0, 5), target: (0, 0, 5)", &ok_mesh, ""), "camera.eye and camera.target coincide"),
+        (scene(cam, &format!("path: {knot:?}, n: 1"), ""), "n = 1"),
+        (scene(cam, "path: \"x.lsb\", n: 4", ""), "n and depth are fixed in the baked file"),
+        (
+            scene(cam, &ok_mesh, "matrix: ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 1, 1))"),
+            "must be [0, 0, 0, 1]",
+        ),
+        ("Scene(camera: (eye: (0, 0, 1), target: (0, 0, 0)), meshes: {}, instances: [(mesh: \"x\")])".into(), "no mesh named \"x\""),
+    ];
+    for (text, want) in cases {
+        let p = dir.path().join("bad.ron");
+        std::fs::write(&p, &text).unwrap();
+        let err = match Scene::load(&p, &opts(), &mut |_| {}) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(
+            err.contains(want),
+            "error {err:?} does not say {want:?} for\n{text}"
+        );
+        assert!(
+            err.contains("bad.ron"),
+            "error {err:?} does not name the file"
+        );
+    }
+}
+
+#[test]
+fn bakes_are_cached_and_rebaked_when_stale() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("knot.obj");
+    std::fs::copy(format!("{ROOT}/scenes/meshes/torus-knot.obj"), &src).unwrap();
+    let write = |n: u32| {
+        let p = dir.path().join("s.ron");
+        std::fs::write(
+            &p,
+            format!(
+                r#"Scene(camera: (eye: (0, 0, 9), target: (0, 0, 0)),
+                meshes: {{ "k": (path: "knot.obj", n: {n}, depth: 2), "unused": (path: "missing.obj") }},
+                instances: [(mesh: "k")])"#
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let local = LoadOptions::default();
+    let p = write(3);
+    let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
+    assert!(s.times.bake > 0.0);
+    assert_eq!(s.assets.len(), 1, "the unused mesh must not be opened");
+    assert_eq!(s.assets[0].origin.path, dir.path().join("knot.n3d2.lsb"));
+    drop(s);
+    let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
+    assert_eq!(s.times.bake, 0.0, "a valid cached bake is reused");
+    drop(s);
+    // Another n is another file; an edited source is stale.
+    let s = Scene::load(&write(4), &local, &mut |_| {}).unwrap();
+    assert!(s.times.bake > 0.0);
+    assert_eq!(s.assets[0].origin.path, dir.path().join("knot.n4d2.lsb"));
+    drop(s);
+    let mut text = std::fs::read_to_string(&src).unwrap();
+    text.push_str("# edited\n");
+    std::fs::write(&src, text).unwrap();
+    let s = Scene::load(&write(4), &local, &mut |_| {}).unwrap();
+    assert!(s.times.bake > 0.0, "an edited source must be re-baked");
+    drop(s);
+    // --cache-dir puts bakes there instead.
+    let cache = dir.path().join("cache");
+    let s = Scene::load(
+        &write(4),
+        &LoadOptions {
+            cache_dir: Some(cache.clone()),
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(s.assets[0].origin.path.starts_with(&cache));
+}
