@@ -327,8 +327,7 @@ fn transform(t: &TransformDesc) -> Result<DAffine3, String> {
                     rows[3]
                 ));
             }
-            let col =
-                |j: usize| DVec3::new(rows[0][j].into(), rows[1][j].into(), rows[2][j].into());
+            let col = |j: usize| DVec3::new(rows[0][j], rows[1][j], rows[2][j]);
             DAffine3::from_mat3_translation(DMat3::from_cols(col(0), col(1), col(2)), col(3))
         }
         None => {
