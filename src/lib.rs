@@ -20,6 +20,7 @@ pub mod plot;
 pub mod rays;
 pub mod render;
 pub mod scene;
+pub mod solid;
 pub mod tlas;
 pub mod trace;
 pub mod verify;

@@ -24,6 +24,7 @@ use glam::Vec3;
 use crate::format::{AssetView, MAX_DEPTH};
 use crate::geom::{Prepared, RayError};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
+use crate::solid::SolidShafts;
 
 /// Bound on the tracer's position error, as a fraction of the root size.
 pub const LOOKUP_ERROR: f32 = 1.0 / 262_144.0;
@@ -102,6 +103,10 @@ pub enum Shadow {
     /// node sizes of that level from the origin; exact closer in, where the
     /// surface the ray leaves fills every shaft.
     Shaft { level: u32, near: f32 },
+    /// Blocked on entering an asset's root, more than `near` root sizes
+    /// from the origin, through a shaft that [`SolidShafts`] marks solid
+    /// (every sampled line through it hits the asset); exact otherwise.
+    Solid { near: f32 },
 }
 
 impl std::fmt::Display for Shadow {
@@ -110,6 +115,7 @@ impl std::fmt::Display for Shadow {
         match self {
             Shadow::Exact => write!(f, "exact"),
             Shadow::Shaft { level, near } => write!(f, "approx:{level},near={near}"),
+            Shadow::Solid { near } => write!(f, "solid:near={near}"),
         }
     }
 }
@@ -142,6 +148,25 @@ pub struct Tracer<'a> {
     root_min: Vec3,
     root_size: f32,
     accel: Accel,
+    solid: Option<&'a [u32]>,
+}
+
+/// Early answers a shadow walk may give (see [`Shadow`]): "blocked" at a
+/// filled shaft of depth >= `level` entered beyond internal `t`, or at a
+/// solid root shaft entered beyond it.
+#[derive(Clone, Copy)]
+struct Early<'b> {
+    level: usize,
+    t: f32,
+    root_solid: Option<&'b [u32]>,
+}
+
+impl Early<'_> {
+    const NONE: Early<'static> = Early {
+        level: usize::MAX,
+        t: f32::INFINITY,
+        root_solid: None,
+    };
 }
 
 /// One level of the walk: the node, its DDA state and the ray interval left.
@@ -200,14 +225,25 @@ impl<'a> Tracer<'a> {
             root_min: Vec3::from(h.root_min),
             root_size: h.root_size,
             accel,
+            solid: None,
         }
+    }
+
+    /// Lets [`Shadow::Solid`] queries use `solid` (built for this asset).
+    pub fn with_solid(mut self, solid: &'a SolidShafts) -> Self {
+        self.solid = Some(&solid.words);
+        self
+    }
+
+    pub fn n(&self) -> u32 {
+        self.n
     }
 
     pub fn closest_hit(&self, ray: &Ray) -> Result<Option<Hit>, RayError> {
         let s = setup(ray)?;
         let best = match self.accel {
             Accel::Brute => self.brute::<false>(&s),
-            _ => self.walk::<false>(&s, None),
+            _ => self.walk::<false>(&s, Early::NONE),
         };
         Ok(best.map(|(t, prim, u, v)| Hit {
             t: s.pr.to_user_t(t),
@@ -225,18 +261,25 @@ impl<'a> Tracer<'a> {
     /// plain tree walk are always exact).
     pub fn occluded(&self, ray: &Ray, shadow: Shadow) -> Result<bool, RayError> {
         let s = setup(ray)?;
+        let per_t = 1.0 / s.pr.dir.length();
         Ok(match self.accel {
             Accel::Brute => self.brute::<true>(&s),
-            Accel::Tree => self.walk::<true>(&s, None),
+            Accel::Tree => self.walk::<true>(&s, Early::NONE),
             Accel::LineSpace => {
-                let stop = match shadow {
-                    Shadow::Exact => None,
-                    Shadow::Shaft { level, near } => {
-                        let size = self.root_size / (self.n as f32).powi(level as i32);
-                        Some((level as usize, near * size / s.pr.dir.length()))
-                    }
+                let early = match shadow {
+                    Shadow::Exact => Early::NONE,
+                    Shadow::Shaft { level, near } => Early {
+                        level: level as usize,
+                        t: near * self.root_size / (self.n as f32).powi(level as i32) * per_t,
+                        root_solid: None,
+                    },
+                    Shadow::Solid { near } => Early {
+                        t: near * self.root_size * per_t,
+                        root_solid: self.solid,
+                        ..Early::NONE
+                    },
                 };
-                self.walk::<true>(&s, stop)
+                self.walk::<true>(&s, early)
             }
         }
         .is_some())
@@ -294,11 +337,36 @@ impl<'a> Tracer<'a> {
         false
     }
 
-    /// Whether the line space of `node` may hold geometry on the chord that
-    /// enters at `t_near` through a face of axis `a_in` and leaves at `t_far`
-    /// through a face of axis `a_out` (`base`: the node's boundary `t`s).
-    /// Moving towards +axis, a ray enters through the low face and leaves
-    /// through the high one; the two faces always differ.
+    /// The shaft of `node` holding the chord that enters at `t_near` through
+    /// a face of axis `a_in` and leaves at `t_far` through a face of axis
+    /// `a_out` (`base`: the node's boundary `t`s), or `None` when a patch
+    /// lookup lies too close to a border to be trusted. Moving towards
+    /// +axis, a ray enters through the low face and leaves through the high
+    /// one; the two faces always differ.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn shaft_at(
+        &self,
+        w: &Walk,
+        level: usize,
+        base: &[f32; 3],
+        t_near: f32,
+        a_in: usize,
+        t_far: f32,
+        a_out: usize,
+    ) -> Option<usize> {
+        let n = self.n;
+        let inv = &w.inv_scale[level];
+        let m = w.margin[level];
+        let pa = patch_of(n, a_in, |k| (t_near - base[k]) * inv[k], m)?;
+        let pb = patch_of(n, a_out, |k| (t_far - base[k]) * inv[k], m)?;
+        let fa = 2 * a_in + (!w.pos[a_in]) as usize;
+        let fb = 2 * a_out + w.pos[a_out] as usize;
+        Some(shaft_index(n, fa, pa, fb, pb))
+    }
+
+    /// Whether `node`'s line space may hold geometry on the chord (see
+    /// [`Self::shaft_at`]); an untrusted lookup answers "filled".
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn shaft_filled(
@@ -312,30 +380,17 @@ impl<'a> Tracer<'a> {
         t_far: f32,
         a_out: usize,
     ) -> bool {
-        let n = self.n;
-        let inv = &w.inv_scale[level];
-        let m = w.margin[level];
-        let Some(pa) = patch_of(n, a_in, |k| (t_near - base[k]) * inv[k], m) else {
-            return true;
-        };
-        let Some(pb) = patch_of(n, a_out, |k| (t_far - base[k]) * inv[k], m) else {
-            return true;
-        };
-        let fa = 2 * a_in + (!w.pos[a_in]) as usize;
-        let fb = 2 * a_out + w.pos[a_out] as usize;
-        let s = shaft_index(n, fa, pa, fb, pb);
-        let words = &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws];
-        bit(words, s)
+        self.shaft_at(w, level, base, t_near, a_in, t_far, a_out)
+            .is_none_or(|s| {
+                bit(
+                    &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws],
+                    s,
+                )
+            })
     }
 
-    /// The tree walk. With `stop = (level, t)`, a filled shaft of a node at
-    /// depth >= `level` entered beyond internal `t` ends the walk as a hit
-    /// (`prim = u32::MAX`).
-    fn walk<const ANY: bool>(
-        &self,
-        s: &Setup,
-        stop: Option<(usize, f32)>,
-    ) -> Option<(f32, u32, f32, f32)> {
+    /// The tree walk; an `early` answer ends it as a hit with `prim = u32::MAX`.
+    fn walk<const ANY: bool>(&self, s: &Setup, early: Early) -> Option<(f32, u32, f32, f32)> {
         let n = self.n;
         let nf = n as f32;
         let use_ls = self.accel == Accel::LineSpace;
@@ -411,14 +466,20 @@ impl<'a> Tracer<'a> {
             return None;
         }
         if use_ls {
-            if !self.shaft_filled(&w, 0, 0, &base0, t_near, a_in, t_far, a_out) {
+            let root = self.shaft_at(&w, 0, &base0, t_near, a_in, t_far, a_out);
+            if root.is_some_and(|r| !bit(&self.view.shafts[..self.ws], r)) {
                 return None;
             }
-            if stop.is_some_and(|(l, t)| l == 0 && t_start + t_shift >= t) {
+            if t_start + t_shift >= early.t
+                && (early.level == 0
+                    || early
+                        .root_solid
+                        .is_some_and(|solid| root.is_some_and(|r| bit(solid, r))))
+            {
                 return Some((t_start + t_shift, u32::MAX, 0.0, 0.0));
             }
         }
-        let (stop_level, stop_t) = stop.map_or((usize::MAX, 0.0), |(l, t)| (l, t - t_shift));
+        let (stop_level, stop_t) = (early.level, early.t - t_shift);
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
         stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
         let mut sp = 0usize;

@@ -237,3 +237,66 @@ fn bad_input_gives_clear_errors_and_no_output_file() {
     );
     assert!(Path::new(&good).exists());
 }
+
+/// `lsrender rays SCENE.ron`: world rays against every instance; local and
+/// brute force print the same answers, the global baseline nearly the same.
+#[test]
+fn scene_rays_agree_across_accels() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let cache = dir.path().to_str().unwrap();
+    let mut rng = common::Rng(7);
+    let mut rays = String::new();
+    for _ in 0..400 {
+        // From around the camera towards the objects, and some from inside.
+        let (x, y) = (rng.range(-6.0, 6.0), rng.range(-1.0, 3.0));
+        rays += &format!("{} {} 13 {} {} -13\n", x * 0.3, 5.5, x, y - 5.5);
+        let o = [
+            rng.range(-4.0, 4.0),
+            rng.range(-1.2, 2.0),
+            rng.range(-3.0, 4.0),
+        ];
+        let d = [
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+        ];
+        rays += &format!("{} {} {} {} {} {}\n", o[0], o[1], o[2], d[0], d[1], d[2]);
+    }
+    rays += "0 5 13 0 0 0\n";
+    let answer = |accel: &str, any: bool| {
+        let mut args = vec!["rays", scene, "--accel", accel, "--cache-dir", cache];
+        if any {
+            args.push("--any-hit");
+        }
+        let o = run(LSRENDER, &args, &rays);
+        let err = text(&o.stderr);
+        assert!(!o.status.success(), "the zero direction must be refused");
+        assert!(err.contains("stdin:801: ray direction is zero"), "{err}");
+        text(&o.stdout)
+    };
+    let brute = answer("brute", false);
+    let lines: Vec<&str> = brute.lines().collect();
+    assert_eq!(lines.len(), 800);
+    let hits = lines.iter().filter(|l| **l != "miss").count();
+    assert!(hits > 300 && hits < 790, "{hits} hits");
+    for l in lines.iter().filter(|l| **l != "miss") {
+        assert_eq!(l.split(' ').count(), 5, "t instance prim u v: {l}");
+    }
+    assert_eq!(answer("local", false), brute);
+    let global = answer("global", false);
+    let same = |l: &str| l.split(' ').skip(1).take(2).collect::<Vec<_>>().join(" ");
+    let differ = global
+        .lines()
+        .zip(brute.lines())
+        .filter(|(g, b)| same(g) != same(b))
+        .count();
+    assert!(
+        differ <= 2,
+        "global differs from brute on {differ} of 800 rays"
+    );
+    let any_brute = answer("brute", true);
+    assert_eq!(answer("local", true), any_brute);
+    let blocked = any_brute.lines().filter(|l| *l == "hit").count();
+    assert_eq!(blocked, hits);
+}

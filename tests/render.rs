@@ -399,3 +399,69 @@ fn bakes_are_cached_and_rebaked_when_stale() {
     .unwrap();
     assert!(s.assets[0].origin.path.starts_with(&cache));
 }
+
+/// Approximate shadows only ever add "blocked" answers: every shadow ray that
+/// exact tracing finds blocked stays blocked, and the primary hits do not
+/// change. With `near` beyond the scene they are exact.
+#[test]
+fn approximate_shadows_only_add_blockers() {
+    let dir = tempfile::tempdir().unwrap();
+    for path in [default_scene(), transforms_scene(dir.path())] {
+        let scene = load_sized(&path, 80, 60);
+        let exact = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+        for shadow in [
+            Shadow::Shaft {
+                level: 0,
+                near: 0.0,
+            },
+            Shadow::Shaft {
+                level: 2,
+                near: 1.0,
+            },
+            Shadow::Solid { near: 0.0 },
+            Shadow::Solid { near: 1.0 },
+            Shadow::Shaft {
+                level: 1,
+                near: 1e9,
+            },
+            Shadow::Solid { near: 1e9 },
+        ] {
+            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+            world.prepare(shadow);
+            let approx = render::render(&world, &scene.camera, shadow).unwrap();
+            assert_eq!(approx.hits, exact.hits);
+            let lost = exact
+                .shadowed
+                .iter()
+                .zip(&approx.shadowed)
+                .filter(|(e, a)| **e && !**a)
+                .count();
+            assert_eq!(
+                lost,
+                0,
+                "{}: {shadow}: {lost} blocked rays came out lit",
+                path.display()
+            );
+            let added = exact
+                .shadowed
+                .iter()
+                .zip(&approx.shadowed)
+                .filter(|(e, a)| !**e && **a)
+                .count();
+            let far =
+                matches!(shadow, Shadow::Shaft { near, .. } | Shadow::Solid { near } if near > 1e8);
+            if far {
+                assert_eq!(added, 0, "{shadow}");
+            }
+            if shadow
+                == (Shadow::Shaft {
+                    level: 0,
+                    near: 0.0,
+                })
+            {
+                // The naive rule shadows lit points wrongly (its own surface).
+                assert!(added > 100, "{added}");
+            }
+        }
+    }
+}

@@ -70,9 +70,11 @@ struct RenderArgs {
     /// Which structure answers rays.
     #[arg(long, value_enum, default_value_t = AccelArg::Local)]
     accel: AccelArg,
-    /// Shadow rays: `exact`, or `approx:L[,near=X]`: blocked at the first filled
+    /// Shadow rays: `exact`; `approx:L[,near=X]`: blocked at the first filled
     /// shaft of a node at depth >= L entered more than X node sizes (of depth L,
-    /// default 1) from the surface.
+    /// default 1) from the surface; `solid[:near=X]`: blocked on entering an
+    /// asset more than X root sizes (default 1) away through a root shaft all of
+    /// whose sampled lines hit it.
     #[arg(long, default_value = "exact", value_parser = parse_shadow)]
     shadows: Shadow,
     /// Frames to render (default: the scene's `frames`).
@@ -140,8 +142,21 @@ fn parse_shadow(s: &str) -> Result<Shadow, String> {
     if s == "exact" {
         return Ok(Shadow::Exact);
     }
+    if let Some(rest) = s.strip_prefix("solid") {
+        let near = match rest {
+            "" => 1.0,
+            r => r
+                .strip_prefix(":near=")
+                .and_then(|v| v.parse().ok())
+                .filter(|x: &f32| x.is_finite() && *x >= 0.0)
+                .ok_or_else(|| format!("{s:?}: expected `solid` or `solid:near=X`, X >= 0"))?,
+        };
+        return Ok(Shadow::Solid { near });
+    }
     let Some(rest) = s.strip_prefix("approx:") else {
-        return Err(format!("{s:?}: expected `exact` or `approx:L[,near=X]`"));
+        return Err(format!(
+            "{s:?}: expected `exact`, `approx:L[,near=X]` or `solid[:near=X]`"
+        ));
     };
     let mut parts = rest.split(',');
     let level = parts
@@ -284,6 +299,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let t = Instant::now();
     let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global);
     let tlas_s = t.elapsed().as_secs_f64();
+    let solid_s = world.prepare(a.shadows);
     let init_s = t_init.elapsed().as_secs_f64();
     let init_heap = stats::heap().0;
 
@@ -374,6 +390,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "open": scene.times.open,
             "global_bake": global_bake_s,
             "top_level": tlas_s,
+            "solid_shafts": solid_s,
             "total": init_s,
         },
         "frames": per_frame,
@@ -388,6 +405,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "asset_file_bytes": asset_bytes,
             "global_bytes": world.global().map(|g| g.asset.bytes().len()),
             "top_level_bytes": world.tlas.bytes(),
+            "solid_shaft_bytes": world.solid_bytes(),
             "bytes_per_instance": per_instance,
         },
         "assets": assets,
@@ -433,9 +451,9 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
         s["tlas"].as_str().unwrap_or(""), s["shadows"].as_str().unwrap_or("")
     );
     println!(
-        "  init        {:.2} ms: parse {:.2}, cache check {:.2}, bake {:.2}, open {:.2}, global bake {:.2}, top level {:.2}",
+        "  init        {:.2} ms: parse {:.2}, cache check {:.2}, bake {:.2}, open {:.2}, global bake {:.2}, top level {:.2}, solid shafts {:.2}",
         f(&i["total"]) * 1e3, f(&i["parse"]) * 1e3, f(&i["check_cache"]) * 1e3, f(&i["bake"]) * 1e3,
-        f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3
+        f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3, f(&i["solid_shafts"]) * 1e3
     );
     println!(
         "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads",

@@ -18,6 +18,7 @@ use crate::format::Asset;
 use crate::geom::RayError;
 use crate::mesh::TriMesh;
 use crate::scene::Scene;
+use crate::solid::SolidShafts;
 use crate::tlas::{Aabb, Tlas, TlasKind};
 use crate::trace::{Accel, Hit, Ray, Shadow, Tracer};
 
@@ -68,6 +69,9 @@ pub struct World<'a> {
     pub placed: Vec<Placed>,
     pub tlas: Tlas,
     global: Option<GlobalBake>,
+    /// Solid root shafts per asset (global mode: of the global asset), built
+    /// only for [`Shadow::Solid`].
+    solid: Option<Vec<SolidShafts>>,
 }
 
 impl Placed {
@@ -171,7 +175,32 @@ impl<'a> World<'a> {
             tlas: Tlas::build(tlas, &boxes),
             placed,
             global,
+            solid: None,
         }
+    }
+
+    /// Builds what `shadow` needs beyond the baked files (only
+    /// [`Shadow::Solid`] needs anything); returns the seconds it took.
+    pub fn prepare(&mut self, shadow: Shadow) -> f64 {
+        if !matches!(shadow, Shadow::Solid { .. }) || self.solid.is_some() {
+            return 0.0;
+        }
+        let t = Instant::now();
+        self.solid = Some(match (&self.global, self.mode) {
+            (Some(g), Mode::Global) => vec![SolidShafts::build(g.asset.view())],
+            _ => self
+                .scene
+                .assets
+                .iter()
+                .map(|a| SolidShafts::build(a.asset.view()))
+                .collect(),
+        });
+        t.elapsed().as_secs_f64()
+    }
+
+    /// Bytes of the solid-shaft bits, if built.
+    pub fn solid_bytes(&self) -> usize {
+        self.solid.iter().flatten().map(|s| s.bytes()).sum()
     }
 
     /// Moves every instance to `frame`: transforms, boxes and a top-level
@@ -182,6 +211,9 @@ impl<'a> World<'a> {
         self.tlas.refit(&boxes);
         if global.is_some() {
             self.global = global;
+            if self.solid.take().is_some() {
+                self.prepare(Shadow::Solid { near: 0.0 });
+            }
         }
     }
 
@@ -193,9 +225,13 @@ impl<'a> World<'a> {
         self.global.as_ref()
     }
 
-    fn tracer(&self, instance: usize, accel: Accel) -> Tracer<'a> {
+    fn tracer(&self, instance: usize, accel: Accel) -> Tracer<'_> {
         let asset = self.scene.instances[instance].asset as usize;
-        Tracer::new(self.scene.assets[asset].asset.view(), accel)
+        let t = Tracer::new(self.scene.assets[asset].asset.view(), accel);
+        match &self.solid {
+            Some(s) => t.with_solid(&s[asset]),
+            None => t,
+        }
     }
 
     fn local_ray(&self, i: usize, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
@@ -302,7 +338,12 @@ impl<'a> World<'a> {
                     tmin,
                     tmax,
                 };
-                Tracer::new(v, Accel::LineSpace).occluded(&ray, shadow)
+                let t = Tracer::new(v, Accel::LineSpace);
+                match &self.solid {
+                    Some(s) => t.with_solid(&s[0]),
+                    None => t,
+                }
+                .occluded(&ray, shadow)
             }
             Mode::Local => {
                 let mut err = None;
