@@ -44,7 +44,7 @@ impl SolidShafts {
             let a = f / 2;
             let (ua, va) = face_axes(a);
             let mut c = [0.0f32; 3];
-            c[a] = if f % 2 == 0 { 0.0 } else { n as f32 };
+            c[a] = if f.is_multiple_of(2) { 0.0 } else { n as f32 };
             c[ua] = (p % n as usize) as f32 + s;
             c[va] = (p / n as usize) as f32 + t;
             root_min + Vec3::from(c) * cell
