@@ -15,6 +15,14 @@ use glam::{DMat4, DVec3};
 use super::{MeshError, TriMesh};
 
 pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
+    let (document, buffers) = read(path)?;
+    let mut flattener = Flattener::new(path, &buffers);
+    flattener.document(&document)?;
+    Ok(flattener.mesh)
+}
+
+/// Reads and validates a glTF file and its buffers. Every error names `path`.
+pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     // Read the file here so that every error from the gltf crate is about content.
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
     let invalid = |e: ::gltf::Error| MeshError::parse(path, None, format!("invalid glTF: {e}"));
@@ -40,54 +48,91 @@ pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
     let base = path.parent().unwrap_or(Path::new(""));
     let buffers = ::gltf::import_buffers(&document, Some(base), blob)
         .map_err(|e| MeshError::parse(path, None, format!("loading buffers: {e}")))?;
-    let mut flattener = Flattener {
-        path,
-        buffers: &buffers,
-        node_count: document.nodes().len(),
-        mesh: TriMesh::default(),
-    };
-    flattener.document(&document)?;
+    Ok((document, buffers))
+}
+
+/// Mesh `index` of a read file on its own, in its own coordinates.
+pub fn mesh(
+    path: &Path,
+    document: &Document,
+    buffers: &[buffer::Data],
+    index: usize,
+) -> Result<TriMesh, MeshError> {
+    let mesh = document
+        .meshes()
+        .nth(index)
+        .ok_or_else(|| MeshError::parse(path, None, format!("no mesh {index}")))?;
+    let mut flattener = Flattener::new(path, buffers);
+    flattener.mesh(&mesh, &DMat4::IDENTITY)?;
     Ok(flattener.mesh)
+}
+
+/// Calls `f` with every node of the default scene (else scene 0) and its
+/// world matrix, parents first; a cyclic hierarchy is an error.
+pub fn walk_nodes(
+    path: &Path,
+    document: &Document,
+    f: &mut dyn FnMut(&Node, &DMat4) -> Result<(), MeshError>,
+) -> Result<(), MeshError> {
+    fn visit(
+        path: &Path,
+        node: &Node,
+        parent: &DMat4,
+        depth: usize,
+        limit: usize,
+        f: &mut dyn FnMut(&Node, &DMat4) -> Result<(), MeshError>,
+    ) -> Result<(), MeshError> {
+        // A path longer than the node count can only come from a cycle.
+        if depth > limit {
+            return Err(MeshError::parse(path, None, "node hierarchy contains a cycle"));
+        }
+        let local = node.transform().matrix().map(|col| col.map(f64::from));
+        let world = *parent * DMat4::from_cols_array_2d(&local);
+        f(node, &world)?;
+        node.children()
+            .try_for_each(|c| visit(path, &c, &world, depth + 1, limit, f))
+    }
+    let limit = document.nodes().len();
+    if let Some(scene) = document.default_scene().or_else(|| document.scenes().next()) {
+        for node in scene.nodes() {
+            visit(path, &node, &DMat4::IDENTITY, 0, limit, f)?;
+        }
+    }
+    Ok(())
 }
 
 struct Flattener<'a> {
     path: &'a Path,
     buffers: &'a [buffer::Data],
-    node_count: usize,
     mesh: TriMesh,
 }
 
-impl Flattener<'_> {
+impl<'a> Flattener<'a> {
+    fn new(path: &'a Path, buffers: &'a [buffer::Data]) -> Self {
+        Flattener {
+            path,
+            buffers,
+            mesh: TriMesh::default(),
+        }
+    }
+
     fn err(&self, message: String) -> MeshError {
         MeshError::parse(self.path, None, message)
     }
 
+    /// The default scene (else scene 0) flattened; no scene: every mesh at
+    /// identity.
     fn document(&mut self, document: &Document) -> Result<(), MeshError> {
-        match document
-            .default_scene()
-            .or_else(|| document.scenes().next())
-        {
-            Some(scene) => scene
-                .nodes()
-                .try_for_each(|node| self.node(&node, &DMat4::IDENTITY, 0)),
-            None => document
+        if document.scenes().next().is_none() {
+            return document
                 .meshes()
-                .try_for_each(|mesh| self.mesh(&mesh, &DMat4::IDENTITY)),
+                .try_for_each(|mesh| self.mesh(&mesh, &DMat4::IDENTITY));
         }
-    }
-
-    fn node(&mut self, node: &Node, parent: &DMat4, depth: usize) -> Result<(), MeshError> {
-        // A path longer than the node count can only come from a cycle.
-        if depth > self.node_count {
-            return Err(self.err("node hierarchy contains a cycle".into()));
-        }
-        let local = node.transform().matrix().map(|col| col.map(f64::from));
-        let world = *parent * DMat4::from_cols_array_2d(&local);
-        if let Some(mesh) = node.mesh() {
-            self.mesh(&mesh, &world)?;
-        }
-        node.children()
-            .try_for_each(|child| self.node(&child, &world, depth + 1))
+        let path = self.path;
+        walk_nodes(path, document, &mut |node, world| match node.mesh() {
+            Some(mesh) => self.mesh(&mesh, world),
+            None => Ok(()),
+        })
     }
 
     fn mesh(&mut self, mesh: &Mesh, world: &DMat4) -> Result<(), MeshError> {

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 pub mod generate;
-mod gltf;
+pub mod gltf;
 mod obj;
 mod ply;
 

@@ -47,7 +47,20 @@ pub fn resolve(
     cache_dir: Option<&Path>,
     on_bake: &mut dyn FnMut(&str),
 ) -> Result<(Asset, Origin)> {
-    if path.extension().is_some_and(|e| e == "lsb") {
+    resolve_part(path, None, params, cache_dir, &mut || Ok(crate::mesh::load(path)?), on_bake)
+}
+
+/// As [`resolve`], for part `part` of a source holding several meshes (a
+/// glTF mesh index), which `load` reads; cached as `STEM.meshK.nNdD.lsb`.
+pub fn resolve_part(
+    path: &Path,
+    part: Option<usize>,
+    params: Option<Params>,
+    cache_dir: Option<&Path>,
+    load: &mut dyn FnMut() -> Result<crate::mesh::TriMesh>,
+    on_bake: &mut dyn FnMut(&str),
+) -> Result<(Asset, Origin)> {
+    if part.is_none() && path.extension().is_some_and(|e| e == "lsb") {
         let t = Instant::now();
         let asset = Asset::open(path)?;
         return Ok((
@@ -67,7 +80,7 @@ pub fn resolve(
     let hash = bake::source_hash(&source);
     drop(source);
     let check_seconds = t.elapsed().as_secs_f64();
-    let candidates = candidates(path, params, cache_dir);
+    let candidates = candidates(path, part, params, cache_dir);
     for c in &candidates {
         let t = Instant::now();
         if let Ok(asset) = Asset::open(c) {
@@ -86,15 +99,14 @@ pub fn resolve(
         }
     }
     let t = Instant::now();
-    let mesh = crate::mesh::load(path)?;
-    on_bake(&format!(
-        "baking {} (n {}, depth {})",
-        path.display(),
-        params.n,
-        params.depth
-    ));
+    let mesh = load()?;
+    let what = match part {
+        Some(k) => format!("{} mesh {k}", path.display()),
+        None => path.display().to_string(),
+    };
+    on_bake(&format!("baking {what} (n {}, depth {})", params.n, params.depth));
     let (bytes, _) = bake::bake(&mesh, params, hash, on_bake)
-        .with_context(|| format!("baking {}", path.display()))?;
+        .with_context(|| format!("baking {what}"))?;
     let bake_seconds = t.elapsed().as_secs_f64();
     let mut errors = Vec::new();
     for c in &candidates {
@@ -127,7 +139,12 @@ pub fn resolve(
 }
 
 /// Where a bake of `source` with `params` may be cached, in the order tried.
-fn candidates(source: &Path, params: Params, cache_dir: Option<&Path>) -> Vec<PathBuf> {
+fn candidates(
+    source: &Path,
+    part: Option<usize>,
+    params: Params,
+    cache_dir: Option<&Path>,
+) -> Vec<PathBuf> {
     let name = source
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -137,7 +154,8 @@ fn candidates(source: &Path, params: Params, cache_dir: Option<&Path>) -> Vec<Pa
         .unwrap_or(&name)
         .rsplit_once('.')
         .map_or(name.as_str(), |(s, _)| s)
-        .to_owned();
+        .to_owned()
+        + &part.map(|k| format!(".mesh{k}")).unwrap_or_default();
     let suffix = format!("n{}d{}.lsb", params.n, params.depth);
     let canonical = std::fs::canonicalize(source).unwrap_or_else(|_| source.to_owned());
     let path_hash = xxhash_rust::xxh3::xxh3_64(canonical.as_os_str().as_encoded_bytes());

@@ -7,6 +7,7 @@
 
 pub mod cache;
 pub mod desc;
+mod gltf;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -105,8 +106,13 @@ pub struct LoadOptions {
 }
 
 impl Scene {
-    /// Reads a scene file and opens (baking where needed) the assets it uses.
+    /// Reads a scene file (RON, or glTF/GLB) and opens (baking where needed)
+    /// the assets it uses.
     pub fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str)) -> Result<Scene> {
+        let ext = path.extension().map(|e| e.to_ascii_lowercase());
+        if ext.as_ref().is_some_and(|e| e == "gltf" || e == "glb") {
+            return gltf::load(path, opts, on_bake);
+        }
         let t = Instant::now();
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading scene {}", path.display()))?;

@@ -1,0 +1,269 @@
+//! glTF/GLB files as scenes: every node of the default scene that references
+//! a mesh becomes an instance of that mesh's one baked asset (a node with
+//! `EXT_mesh_gpu_instancing` becomes one instance per listed transform).
+//!
+//! The camera is the first perspective camera node, else one that frames the
+//! scene's bounds; lights are the `KHR_lights_punctual` nodes (intensities
+//! taken as given), else one directional light from above. A mesh's material
+//! is its first primitive's base colour factor. Nodes whose transform is
+//! singular (scale 0 hides a node) are skipped.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glam::{DAffine3, DQuat, DVec3, Vec3};
+
+use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Scene, SceneAsset};
+use crate::mesh::gltf::{mesh, read, walk_nodes};
+use crate::mesh::MeshError;
+
+pub(super) fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str)) -> Result<Scene> {
+    let t = Instant::now();
+    let (doc, buffers) = read(path)?;
+    let data = |b: ::gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
+    let mut placements: Vec<(usize, DAffine3)> = Vec::new();
+    let mut camera = None;
+    let mut lights = Vec::new();
+    let err = |m: String| MeshError::Parse {
+        path: path.to_owned(),
+        line: None,
+        message: m,
+    };
+    walk_nodes(path, &doc, &mut |node, world| {
+        if let Some(m) = node.mesh() {
+            match node.extension_value("EXT_mesh_gpu_instancing") {
+                Some(ext) => {
+                    for local in gpu_instances(&doc, ext, &data).map_err(&err)? {
+                        placements.push((m.index(), DAffine3::from_mat4(*world) * local));
+                    }
+                }
+                None => placements.push((m.index(), DAffine3::from_mat4(*world))),
+            }
+        }
+        if let (None, Some(c)) = (&camera, node.camera()) {
+            if let ::gltf::camera::Projection::Perspective(p) = c.projection() {
+                camera = Some((*world, p.yfov(), p.aspect_ratio()));
+            }
+        }
+        if let Some(l) = node.light() {
+            let power = Vec3::from(l.color()) * l.intensity();
+            match l.kind() {
+                ::gltf::khr_lights_punctual::Kind::Directional => lights.push(Light::Directional {
+                    towards: world.transform_vector3(DVec3::Z).normalize().as_vec3(),
+                    radiance: power,
+                }),
+                ::gltf::khr_lights_punctual::Kind::Point
+                | ::gltf::khr_lights_punctual::Kind::Spot { .. } => lights.push(Light::Point {
+                    position: world.transform_point3(DVec3::ZERO).as_vec3(),
+                    power,
+                    range: l.range().unwrap_or(f32::INFINITY),
+                }),
+            }
+        }
+        Ok(())
+    })?;
+    placements.retain(|(_, m)| super::check_affine(m).is_ok());
+    let parse = t.elapsed().as_secs_f64();
+    let mut times = LoadTimes {
+        parse,
+        ..LoadTimes::default()
+    };
+    // One asset per used mesh, in order of first use.
+    let mut used: Vec<usize> = Vec::new();
+    for (m, _) in &placements {
+        if !used.contains(m) {
+            used.push(*m);
+        }
+    }
+    let mut assets = Vec::with_capacity(used.len());
+    let mut materials = Vec::with_capacity(used.len() + 1);
+    for &k in &used {
+        let (asset, origin) = cache::resolve_part(
+            path,
+            Some(k),
+            None,
+            opts.cache_dir.as_deref(),
+            &mut || Ok(mesh(path, &doc, &buffers, k)?),
+            on_bake,
+        )
+        .with_context(|| format!("{}: mesh {k}", path.display()))?;
+        times.check += origin.check_seconds;
+        times.bake += origin.bake_seconds;
+        times.open += origin.open_seconds;
+        let gm = doc.meshes().nth(k).expect("used mesh exists");
+        let color = gm.primitives().next().map_or([0.8; 4], |p| {
+            p.material().pbr_metallic_roughness().base_color_factor()
+        });
+        materials.push(Vec3::new(color[0], color[1], color[2]));
+        assets.push(SceneAsset {
+            name: gm.name().map_or(format!("mesh{k}"), |n| n.to_owned()),
+            asset,
+            origin,
+        });
+    }
+    materials.push(Vec3::splat(0.8));
+    let instances: Vec<Instance> = placements
+        .iter()
+        .map(|(m, transform)| {
+            let a = used.iter().position(|u| u == m).expect("used") as u32;
+            Instance {
+                asset: a,
+                material: a,
+                transform: *transform,
+                animation: None,
+            }
+        })
+        .collect();
+    let camera = match camera {
+        Some((world, yfov, aspect)) => {
+            let eye = world.transform_point3(DVec3::ZERO).as_vec3();
+            let forward = world.transform_vector3(-DVec3::Z).as_vec3();
+            let width = 640u32;
+            let height = aspect.map_or(480, |a| ((width as f32 / a).round() as u32).clamp(1, 1 << 15));
+            Camera {
+                eye,
+                target: eye + forward,
+                up: world.transform_vector3(DVec3::Y).as_vec3(),
+                fov: yfov.to_degrees(),
+                width,
+                height,
+            }
+        }
+        None => framing(&assets, &instances),
+    };
+    if lights.is_empty() {
+        lights.push(Light::Directional {
+            towards: Vec3::new(0.3, 1.0, 0.5).normalize(),
+            radiance: Vec3::ONE,
+        });
+    }
+    Ok(Scene {
+        path: path.to_owned(),
+        camera,
+        output: path.with_extension("png"),
+        background: Vec3::splat(0.05),
+        ambient: 0.15,
+        frames: 1,
+        lights,
+        materials,
+        assets,
+        instances,
+        times,
+    })
+}
+
+/// The local transforms of an `EXT_mesh_gpu_instancing` node.
+fn gpu_instances<'a>(
+    doc: &'a ::gltf::Document,
+    ext: &serde_json::Value,
+    data: &dyn Fn(::gltf::Buffer<'a>) -> Option<&'a [u8]>,
+) -> Result<Vec<DAffine3>, String> {
+    let attrs = ext
+        .get("attributes")
+        .and_then(|a| a.as_object())
+        .ok_or("EXT_mesh_gpu_instancing without attributes")?;
+    let accessor = |name: &str| -> Result<Option<::gltf::Accessor<'a>>, String> {
+        let Some(i) = attrs.get(name) else {
+            return Ok(None);
+        };
+        let i = i.as_u64().ok_or(format!("EXT_mesh_gpu_instancing {name} is not an index"))?;
+        doc.accessors()
+            .nth(i as usize)
+            .map(Some)
+            .ok_or(format!("EXT_mesh_gpu_instancing {name}: no accessor {i}"))
+    };
+    let vec3 = |name: &str| -> Result<Option<Vec<[f32; 3]>>, String> {
+        let Some(a) = accessor(name)? else {
+            return Ok(None);
+        };
+        check_float(&a, ::gltf::accessor::Dimensions::Vec3, name)?;
+        ::gltf::accessor::Iter::<[f32; 3]>::new(a, data)
+            .map(|it| Some(it.collect()))
+            .ok_or(format!("EXT_mesh_gpu_instancing {name}: data missing"))
+    };
+    let t = vec3("TRANSLATION")?;
+    let s = vec3("SCALE")?;
+    let r: Option<Vec<[f32; 4]>> = match accessor("ROTATION")? {
+        None => None,
+        Some(a) => {
+            check_float(&a, ::gltf::accessor::Dimensions::Vec4, "ROTATION")?;
+            Some(
+                ::gltf::accessor::Iter::<[f32; 4]>::new(a, data)
+                    .ok_or("EXT_mesh_gpu_instancing ROTATION: data missing")?
+                    .collect(),
+            )
+        }
+    };
+    let count = [t.as_ref().map(Vec::len), s.as_ref().map(Vec::len), r.as_ref().map(Vec::len)]
+        .into_iter()
+        .flatten()
+        .max()
+        .unwrap_or(0);
+    let lens_ok = [t.as_ref().map(Vec::len), s.as_ref().map(Vec::len), r.as_ref().map(Vec::len)]
+        .into_iter()
+        .flatten()
+        .all(|l| l == count);
+    if !lens_ok {
+        return Err("EXT_mesh_gpu_instancing attributes differ in count".into());
+    }
+    Ok((0..count)
+        .map(|i| {
+            let tr = t.as_ref().map_or(DVec3::ZERO, |v| Vec3::from(v[i]).as_dvec3());
+            let sc = s.as_ref().map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
+            let ro = r.as_ref().map_or(DQuat::IDENTITY, |v| {
+                DQuat::from_array(v[i].map(f64::from)).normalize()
+            });
+            DAffine3::from_scale_rotation_translation(sc, ro, tr)
+        })
+        .collect())
+}
+
+fn check_float(
+    a: &::gltf::Accessor,
+    dims: ::gltf::accessor::Dimensions,
+    name: &str,
+) -> Result<(), String> {
+    if a.data_type() != ::gltf::accessor::DataType::F32 || a.dimensions() != dims || a.sparse().is_some() {
+        return Err(format!(
+            "EXT_mesh_gpu_instancing {name}: only dense float data is supported"
+        ));
+    }
+    Ok(())
+}
+
+/// A camera looking at the instances' bounds from the front, above.
+fn framing(assets: &[SceneAsset], instances: &[Instance]) -> Camera {
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for i in instances {
+        let h = assets[i.asset as usize].asset.view().header;
+        let off = DVec3::from(h.frame_offset);
+        let (a, b) = (Vec3::from(h.bounds_min).as_dvec3() + off, Vec3::from(h.bounds_max).as_dvec3() + off);
+        for c in 0..8 {
+            let p = DVec3::new(
+                if c & 1 == 0 { a.x } else { b.x },
+                if c & 2 == 0 { a.y } else { b.y },
+                if c & 4 == 0 { a.z } else { b.z },
+            );
+            let w = i.transform.transform_point3(p);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (DVec3::splat(-1.0), DVec3::ONE);
+    }
+    let center = (lo + hi) * 0.5;
+    let radius = ((hi - lo).length() * 0.5).max(1e-6);
+    let fov = 40.0f64;
+    let dist = radius / (fov.to_radians() * 0.5).sin();
+    let eye = center + DVec3::new(0.35, 0.45, 1.0).normalize() * dist;
+    Camera {
+        eye: eye.as_vec3(),
+        target: center.as_vec3(),
+        up: Vec3::Y,
+        fov: fov as f32,
+        width: 640,
+        height: 480,
+    }
+}
