@@ -465,3 +465,78 @@ fn approximate_shadows_only_add_blockers() {
         }
     }
 }
+
+/// A glTF file as a scene: one asset per glTF mesh, one instance per node.
+#[test]
+fn gltf_scene_instances_its_nodes() {
+    let Some(data) = common::data_dir("glTF scene (CesiumMilkTruck.glb)") else {
+        return;
+    };
+    let scene = load_sized(&data.join("CesiumMilkTruck.glb"), 96, 72);
+    assert_eq!(scene.assets.len(), 2, "truck body and wheels");
+    assert_eq!(scene.instances.len(), 3, "one body, two wheel instances");
+    let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
+    let local = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+    let seen: std::collections::BTreeSet<u32> = local.hits.iter().flatten().map(|h| h.0).collect();
+    assert_eq!(seen.len(), 3, "the framing camera sees every instance");
+    assert_same(&local, &brute, "truck: local vs brute");
+}
+
+/// `EXT_mesh_gpu_instancing`: one instance per listed transform, on top of
+/// the node's own.
+#[test]
+fn gltf_gpu_instancing_makes_instances() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bin: Vec<u8> = Vec::new();
+    let tetra: [[f32; 3]; 4] = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
+    tetra
+        .iter()
+        .flatten()
+        .for_each(|f| bin.extend(f.to_le_bytes()));
+    [0u16, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3]
+        .iter()
+        .for_each(|i| bin.extend(i.to_le_bytes()));
+    let shifts: [[f32; 3]; 3] = [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 3.0, 0.0]];
+    shifts
+        .iter()
+        .flatten()
+        .for_each(|f| bin.extend(f.to_le_bytes()));
+    std::fs::write(dir.path().join("t.bin"), &bin).unwrap();
+    let json = format!(
+        r#"{{"asset": {{"version": "2.0"}}, "scene": 0, "scenes": [{{"nodes": [0]}}],
+  "extensionsUsed": ["EXT_mesh_gpu_instancing"],
+  "nodes": [{{"mesh": 0, "translation": [0, 0, -2],
+    "extensions": {{"EXT_mesh_gpu_instancing": {{"attributes": {{"TRANSLATION": 2}}}}}}}}],
+  "meshes": [{{"primitives": [{{"attributes": {{"POSITION": 0}}, "indices": 1}}]}}],
+  "buffers": [{{"uri": "t.bin", "byteLength": {}}}],
+  "bufferViews": [{{"buffer": 0, "byteOffset": 0, "byteLength": 48}},
+                  {{"buffer": 0, "byteOffset": 48, "byteLength": 24}},
+                  {{"buffer": 0, "byteOffset": 72, "byteLength": 36}}],
+  "accessors": [
+    {{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 1]}},
+    {{"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}},
+    {{"bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC3"}}]}}"#,
+        bin.len()
+    );
+    let path = dir.path().join("t.gltf");
+    std::fs::write(&path, json).unwrap();
+    let scene = load(&path);
+    assert_eq!(scene.assets.len(), 1);
+    let at: Vec<[f64; 3]> = scene
+        .instances
+        .iter()
+        .map(|i| i.transform.translation.to_array())
+        .collect();
+    assert_eq!(
+        at,
+        vec![[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [0.0, 3.0, -2.0]]
+    );
+    let img = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+    let seen: std::collections::BTreeSet<u32> = img.hits.iter().flatten().map(|h| h.0).collect();
+    assert_eq!(seen.len(), 3);
+}

@@ -291,6 +291,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         bail!("--frames must be at least 1");
     }
     let output = a.output.clone().unwrap_or_else(|| scene.output.clone());
+    if !a.no_output {
+        render::image_kind_is_exr(&output)?;
+    }
     let gp = global_params(&a.scene_args);
     let global = (mode == Mode::Global)
         .then(|| bake_global(&scene, 0.0, gp))

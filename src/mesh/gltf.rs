@@ -84,7 +84,11 @@ pub fn walk_nodes(
     ) -> Result<(), MeshError> {
         // A path longer than the node count can only come from a cycle.
         if depth > limit {
-            return Err(MeshError::parse(path, None, "node hierarchy contains a cycle"));
+            return Err(MeshError::parse(
+                path,
+                None,
+                "node hierarchy contains a cycle",
+            ));
         }
         let local = node.transform().matrix().map(|col| col.map(f64::from));
         let world = *parent * DMat4::from_cols_array_2d(&local);
@@ -93,7 +97,10 @@ pub fn walk_nodes(
             .try_for_each(|c| visit(path, &c, &world, depth + 1, limit, f))
     }
     let limit = document.nodes().len();
-    if let Some(scene) = document.default_scene().or_else(|| document.scenes().next()) {
+    if let Some(scene) = document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+    {
         for node in scene.nodes() {
             visit(path, &node, &DMat4::IDENTITY, 0, limit, f)?;
         }

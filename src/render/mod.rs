@@ -200,6 +200,15 @@ fn srgb8(x: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
+/// Whether `path` names an EXR (else a PNG) image; other extensions are errors.
+pub fn image_kind_is_exr(path: &Path) -> Result<bool> {
+    match path.extension().map(|e| e.to_ascii_lowercase()) {
+        Some(e) if e == "exr" => Ok(true),
+        Some(e) if e == "png" => Ok(false),
+        _ => anyhow::bail!("{}: images are written as .png or .exr", path.display()),
+    }
+}
+
 impl Frame {
     /// The frame as 8-bit sRGB.
     pub fn to_srgb8(&self) -> Vec<[u8; 3]> {
@@ -211,9 +220,7 @@ impl Frame {
 
     /// Writes PNG (sRGB) or EXR (linear) by extension, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let exr = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let exr = image_kind_is_exr(path)?;
         let (w, h) = (self.width, self.height);
         let mut bytes = std::io::Cursor::new(Vec::new());
         if exr {

@@ -47,7 +47,14 @@ pub fn resolve(
     cache_dir: Option<&Path>,
     on_bake: &mut dyn FnMut(&str),
 ) -> Result<(Asset, Origin)> {
-    resolve_part(path, None, params, cache_dir, &mut || Ok(crate::mesh::load(path)?), on_bake)
+    resolve_part(
+        path,
+        None,
+        params,
+        cache_dir,
+        &mut || Ok(crate::mesh::load(path)?),
+        on_bake,
+    )
 }
 
 /// As [`resolve`], for part `part` of a source holding several meshes (a
@@ -104,9 +111,12 @@ pub fn resolve_part(
         Some(k) => format!("{} mesh {k}", path.display()),
         None => path.display().to_string(),
     };
-    on_bake(&format!("baking {what} (n {}, depth {})", params.n, params.depth));
-    let (bytes, _) = bake::bake(&mesh, params, hash, on_bake)
-        .with_context(|| format!("baking {what}"))?;
+    on_bake(&format!(
+        "baking {what} (n {}, depth {})",
+        params.n, params.depth
+    ));
+    let (bytes, _) =
+        bake::bake(&mesh, params, hash, on_bake).with_context(|| format!("baking {what}"))?;
     let bake_seconds = t.elapsed().as_secs_f64();
     let mut errors = Vec::new();
     for c in &candidates {

@@ -173,7 +173,7 @@ pub enum ScaleDesc {
 #[serde(deny_unknown_fields)]
 pub enum AnimationDesc {
     /// Constant velocities per frame: a rotation about `axis` through the
-    /// instance's position, then a translation.
+    /// centre of the instance's bounds (it spins in place), then a translation.
     Velocity {
         #[serde(default)]
         linear: [f64; 3],

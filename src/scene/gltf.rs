@@ -18,7 +18,11 @@ use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Scene, Scene
 use crate::mesh::gltf::{mesh, read, walk_nodes};
 use crate::mesh::MeshError;
 
-pub(super) fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str)) -> Result<Scene> {
+pub(super) fn load(
+    path: &Path,
+    opts: &LoadOptions,
+    on_bake: &mut dyn FnMut(&str),
+) -> Result<Scene> {
     let t = Instant::now();
     let (doc, buffers) = read(path)?;
     let data = |b: ::gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
@@ -120,7 +124,9 @@ pub(super) fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str
             let eye = world.transform_point3(DVec3::ZERO).as_vec3();
             let forward = world.transform_vector3(-DVec3::Z).as_vec3();
             let width = 640u32;
-            let height = aspect.map_or(480, |a| ((width as f32 / a).round() as u32).clamp(1, 1 << 15));
+            let height = aspect.map_or(480, |a| {
+                ((width as f32 / a).round() as u32).clamp(1, 1 << 15)
+            });
             Camera {
                 eye,
                 target: eye + forward,
@@ -167,7 +173,9 @@ fn gpu_instances<'a>(
         let Some(i) = attrs.get(name) else {
             return Ok(None);
         };
-        let i = i.as_u64().ok_or(format!("EXT_mesh_gpu_instancing {name} is not an index"))?;
+        let i = i
+            .as_u64()
+            .ok_or(format!("EXT_mesh_gpu_instancing {name} is not an index"))?;
         doc.accessors()
             .nth(i as usize)
             .map(Some)
@@ -195,22 +203,34 @@ fn gpu_instances<'a>(
             )
         }
     };
-    let count = [t.as_ref().map(Vec::len), s.as_ref().map(Vec::len), r.as_ref().map(Vec::len)]
-        .into_iter()
-        .flatten()
-        .max()
-        .unwrap_or(0);
-    let lens_ok = [t.as_ref().map(Vec::len), s.as_ref().map(Vec::len), r.as_ref().map(Vec::len)]
-        .into_iter()
-        .flatten()
-        .all(|l| l == count);
+    let count = [
+        t.as_ref().map(Vec::len),
+        s.as_ref().map(Vec::len),
+        r.as_ref().map(Vec::len),
+    ]
+    .into_iter()
+    .flatten()
+    .max()
+    .unwrap_or(0);
+    let lens_ok = [
+        t.as_ref().map(Vec::len),
+        s.as_ref().map(Vec::len),
+        r.as_ref().map(Vec::len),
+    ]
+    .into_iter()
+    .flatten()
+    .all(|l| l == count);
     if !lens_ok {
         return Err("EXT_mesh_gpu_instancing attributes differ in count".into());
     }
     Ok((0..count)
         .map(|i| {
-            let tr = t.as_ref().map_or(DVec3::ZERO, |v| Vec3::from(v[i]).as_dvec3());
-            let sc = s.as_ref().map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
+            let tr = t
+                .as_ref()
+                .map_or(DVec3::ZERO, |v| Vec3::from(v[i]).as_dvec3());
+            let sc = s
+                .as_ref()
+                .map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
             let ro = r.as_ref().map_or(DQuat::IDENTITY, |v| {
                 DQuat::from_array(v[i].map(f64::from)).normalize()
             });
@@ -224,7 +244,10 @@ fn check_float(
     dims: ::gltf::accessor::Dimensions,
     name: &str,
 ) -> Result<(), String> {
-    if a.data_type() != ::gltf::accessor::DataType::F32 || a.dimensions() != dims || a.sparse().is_some() {
+    if a.data_type() != ::gltf::accessor::DataType::F32
+        || a.dimensions() != dims
+        || a.sparse().is_some()
+    {
         return Err(format!(
             "EXT_mesh_gpu_instancing {name}: only dense float data is supported"
         ));
@@ -238,7 +261,10 @@ fn framing(assets: &[SceneAsset], instances: &[Instance]) -> Camera {
     for i in instances {
         let h = assets[i.asset as usize].asset.view().header;
         let off = DVec3::from(h.frame_offset);
-        let (a, b) = (Vec3::from(h.bounds_min).as_dvec3() + off, Vec3::from(h.bounds_max).as_dvec3() + off);
+        let (a, b) = (
+            Vec3::from(h.bounds_min).as_dvec3() + off,
+            Vec3::from(h.bounds_max).as_dvec3() + off,
+        );
         for c in 0..8 {
             let p = DVec3::new(
                 if c & 1 == 0 { a.x } else { b.x },

@@ -188,6 +188,18 @@ impl Scene {
                 }
             });
             let mesh_path = dir.join(&m.path);
+            if !mesh_path.exists() {
+                let hint = if mesh_path.to_string_lossy().contains("shared/data") {
+                    " (real meshes live in ../shared/data beside the checkout; tools/fetch-dragon.sh fetches the dragon)"
+                } else {
+                    ""
+                };
+                anyhow::bail!(
+                    "{}: mesh {name:?}: {} does not exist{hint}",
+                    path.display(),
+                    mesh_path.display()
+                );
+            }
             let (asset, origin) =
                 cache::resolve(&mesh_path, params, opts.cache_dir.as_deref(), on_bake)
                     .with_context(|| format!("{}: mesh {name:?}", path.display()))?;
