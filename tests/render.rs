@@ -42,7 +42,7 @@ fn global_params() -> Params {
 fn render_at(scene: &Scene, mode: Mode, tlas: TlasKind, frame: f64, shadow: Shadow) -> Frame {
     let global =
         (mode == Mode::Global).then(|| bake_global(scene, frame, global_params()).unwrap());
-    let world = World::new(scene, mode, tlas, frame, global);
+    let world = World::new(scene, mode, tlas, frame, global).unwrap();
     render::render(&world, &scene.camera, shadow).unwrap()
 }
 
@@ -242,9 +242,9 @@ fn animated_frame_equals_static_scene() {
     .unwrap();
     let still = load(&sp);
     // The animated world is built at frame 0 and moved frame by frame.
-    let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+    let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
     for f in 1..=7 {
-        world.update(f as f64, None);
+        world.update(f as f64, None).unwrap();
     }
     let moved = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
     let fixed = render_at(&still, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
@@ -253,6 +253,21 @@ fn animated_frame_equals_static_scene() {
     // And the frame really moved things.
     let first = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
     assert_ne!(first.hits, moved.hits);
+    // Keys that are fine alone may interpolate to a singular transform.
+    let flip = format!(
+        r#"Scene({head} instances: [(mesh: "knot", animation: Keyframes([(frame: 0, scale: 1), (frame: 2, scale: (1, -1, 1))]))])"#
+    );
+    let fp = dir.path().join("flip.ron");
+    std::fs::write(&fp, flip).unwrap();
+    let flip = load(&fp);
+    assert!(World::new(&flip, Mode::Local, TlasKind::Bvh, 0.0, None).is_ok());
+    let err = World::new(&flip, Mode::Local, TlasKind::Bvh, 1.0, None)
+        .err()
+        .unwrap();
+    assert!(
+        format!("{err:#}").contains("instance 0 at frame 1: transform is singular"),
+        "{err:#}"
+    );
 }
 
 #[test]
@@ -260,7 +275,7 @@ fn shadow_rays_never_hit_the_triangle_they_leave() {
     let dir = tempfile::tempdir().unwrap();
     for path in [default_scene(), transforms_scene(dir.path())] {
         let scene = load_sized(&path, 160, 120);
-        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
         let cam = render::Pinhole::new(&scene.camera);
         let (mut tried, mut acne) = (0, 0);
         for y in 0..scene.camera.height {
@@ -329,6 +344,7 @@ fn bad_scene_files_fail_clearly() {
             "must be [0, 0, 0, 1]",
         ),
         ("Scene(camera: (eye: (0, 0, 1), target: (0, 0, 0)), meshes: {}, instances: [(mesh: \"x\")])".into(), "no mesh named \"x\""),
+        (scene(cam, &ok_mesh, "rotation: AxisAngle(axis: (0, 1, 0), degrees: 9, deg: 2)"), "Unexpected field named `deg`"),
     ];
     for (text, want) in cases {
         let p = dir.path().join("bad.ron");
@@ -371,7 +387,10 @@ fn bakes_are_cached_and_rebaked_when_stale() {
     let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
     assert!(s.times.bake > 0.0);
     assert_eq!(s.assets.len(), 1, "the unused mesh must not be opened");
-    assert_eq!(s.assets[0].origin.path, dir.path().join("knot.n3d2.lsb"));
+    assert_eq!(
+        s.assets[0].origin.path,
+        dir.path().join("knot.obj.n3d2.lsb")
+    );
     drop(s);
     let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
     assert_eq!(s.times.bake, 0.0, "a valid cached bake is reused");
@@ -379,7 +398,10 @@ fn bakes_are_cached_and_rebaked_when_stale() {
     // Another n is another file; an edited source is stale.
     let s = Scene::load(&write(4), &local, &mut |_| {}).unwrap();
     assert!(s.times.bake > 0.0);
-    assert_eq!(s.assets[0].origin.path, dir.path().join("knot.n4d2.lsb"));
+    assert_eq!(
+        s.assets[0].origin.path,
+        dir.path().join("knot.obj.n4d2.lsb")
+    );
     drop(s);
     let mut text = std::fs::read_to_string(&src).unwrap();
     text.push_str("# edited\n");
@@ -426,7 +448,7 @@ fn approximate_shadows_only_add_blockers() {
             },
             Shadow::Solid { near: 1e9 },
         ] {
-            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
             world.prepare(shadow);
             let approx = render::render(&world, &scene.camera, shadow).unwrap();
             assert_eq!(approx.hits, exact.hits);

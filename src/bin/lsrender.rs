@@ -300,7 +300,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         .transpose()?;
     let global_bake_s = global.as_ref().map_or(0.0, |g| g.seconds);
     let t = Instant::now();
-    let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global);
+    let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global)?;
     let tlas_s = t.elapsed().as_secs_f64();
     let solid_s = world.prepare(a.shadows);
     let init_s = t_init.elapsed().as_secs_f64();
@@ -321,7 +321,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
                 .then(|| bake_global(&scene, k as f64, gp))
                 .transpose()?;
             rebake_s = global.as_ref().map_or(0.0, |g| g.seconds);
-            world.update(k as f64, global);
+            world.update(k as f64, global)?;
         }
         let update_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
@@ -495,7 +495,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         let global = (mode == Mode::Global)
             .then(|| bake_global(&scene, frame, global_params(args)))
             .transpose()?;
-        let world = World::new(&scene, mode, args.tlas_kind(), frame, global);
+        let world = World::new(&scene, mode, args.tlas_kind(), frame, global)?;
         for_each_ray(stdin, [0.0; 3], |lineno, ray| {
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {

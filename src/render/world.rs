@@ -115,18 +115,30 @@ impl Placed {
     }
 }
 
-/// Places every instance of `scene` at `frame`.
-pub fn place(scene: &Scene, frame: f64) -> Vec<Placed> {
+/// Places every instance of `scene` at `frame`; an instance whose motion
+/// makes its transform singular or not finite there is an error.
+pub fn place(scene: &Scene, frame: f64) -> Result<Vec<Placed>> {
     scene
         .instances
         .iter()
-        .map(|i| Placed::new(&scene.assets[i.asset as usize].asset, i.at(frame)))
+        .enumerate()
+        .map(|(k, i)| {
+            let m = i.at(frame);
+            crate::scene::check_affine(&m).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: instance {k} at frame {frame}: {e}",
+                    scene.path.display()
+                )
+            })?;
+            Ok(Placed::new(&scene.assets[i.asset as usize].asset, m))
+        })
         .collect()
 }
 
 /// Bakes every placed instance's triangles, in world space, into one asset.
 pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBake> {
     let t = Instant::now();
+    place(scene, frame)?;
     let mut mesh = TriMesh::default();
     let mut first = Vec::with_capacity(scene.instances.len() + 1);
     for inst in &scene.instances {
@@ -166,17 +178,17 @@ impl<'a> World<'a> {
         tlas: TlasKind,
         frame: f64,
         global: Option<GlobalBake>,
-    ) -> World<'a> {
-        let placed = place(scene, frame);
+    ) -> Result<World<'a>> {
+        let placed = place(scene, frame)?;
         let boxes: Vec<Aabb> = placed.iter().map(|p| p.bounds).collect();
-        World {
+        Ok(World {
             mode,
             scene,
             tlas: Tlas::build(tlas, &boxes),
             placed,
             global,
             solid: None,
-        }
+        })
     }
 
     /// Builds what `shadow` needs beyond the baked files (only
@@ -205,8 +217,8 @@ impl<'a> World<'a> {
 
     /// Moves every instance to `frame`: transforms, boxes and a top-level
     /// refit; nothing is re-baked (the global mode passes its new bake).
-    pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) {
-        self.placed = place(self.scene, frame);
+    pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) -> Result<()> {
+        self.placed = place(self.scene, frame)?;
         let boxes: Vec<Aabb> = self.placed.iter().map(|p| p.bounds).collect();
         self.tlas.refit(&boxes);
         if global.is_some() {
@@ -215,6 +227,7 @@ impl<'a> World<'a> {
                 self.prepare(Shadow::Solid { near: 0.0 });
             }
         }
+        Ok(())
     }
 
     pub fn scene(&self) -> &'a Scene {

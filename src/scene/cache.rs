@@ -3,9 +3,10 @@
 //!
 //! A cached bake is valid when its header's source hash (XXH3-128 of the
 //! source file's bytes), `n` and `depth` match. It lives beside the source as
-//! `STEM.nNdD.lsb`, or, where that folder cannot be written, in the user cache
-//! directory (`$XDG_CACHE_HOME/linespace` or `~/.cache/linespace`) under a
-//! name that also carries a hash of the source path.
+//! `NAME.nNdD.lsb` (`NAME`: the source's file name), or, where that folder
+//! cannot be written, in the user cache directory (`$XDG_CACHE_HOME/linespace`
+//! or `~/.cache/linespace`) under a name that also carries a hash of the
+//! source path.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -67,7 +68,11 @@ pub fn resolve_part(
     load: &mut dyn FnMut() -> Result<crate::mesh::TriMesh>,
     on_bake: &mut dyn FnMut(&str),
 ) -> Result<(Asset, Origin)> {
-    if part.is_none() && path.extension().is_some_and(|e| e == "lsb") {
+    if part.is_none()
+        && path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("lsb"))
+    {
         let t = Instant::now();
         let asset = Asset::open(path)?;
         return Ok((
@@ -155,16 +160,11 @@ fn candidates(
     params: Params,
     cache_dir: Option<&Path>,
 ) -> Vec<PathBuf> {
-    let name = source
+    // The whole file name, so `bunny.obj` and `bunny.ply` never share a bake.
+    let stem = source
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let stem = name
-        .strip_suffix(".gz")
-        .unwrap_or(&name)
-        .rsplit_once('.')
-        .map_or(name.as_str(), |(s, _)| s)
-        .to_owned()
+        .unwrap_or_default()
         + &part.map(|k| format!(".mesh{k}")).unwrap_or_default();
     let suffix = format!("n{}d{}.lsb", params.n, params.depth);
     let canonical = std::fs::canonicalize(source).unwrap_or_else(|_| source.to_owned());

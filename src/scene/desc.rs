@@ -152,6 +152,7 @@ pub struct TransformDesc {
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum RotationDesc {
     /// Unit quaternion `(x, y, z, w)` (normalised on load).
     Quat([f64; 4]),
@@ -292,7 +293,11 @@ impl SceneDesc {
                     (color, intensity)
                 }
             };
-            finite3(&format!("lights[{i}].color"), *color)?;
+            if !color.iter().all(|c| c.is_finite() && *c >= 0.0) {
+                return Err(format!(
+                    "lights[{i}].color {color:?} must be finite and >= 0"
+                ));
+            }
             if !(intensity.is_finite() && *intensity >= 0.0) {
                 return Err(format!(
                     "lights[{i}].intensity {intensity} must be finite and >= 0"
@@ -300,7 +305,12 @@ impl SceneDesc {
             }
         }
         for (name, m) in &self.materials {
-            finite3(&format!("materials.{name}.color"), m.color)?;
+            if !m.color.iter().all(|c| (0.0..=1.0).contains(c)) {
+                return Err(format!(
+                    "materials.{name}.color {:?} must lie in [0, 1]",
+                    m.color
+                ));
+            }
         }
         for (name, m) in &self.meshes {
             let baked = m.path.extension().is_some_and(|e| e == "lsb");
