@@ -238,6 +238,10 @@ impl Asset {
         // so the mapped inode does not change under us; a third party truncating
         // or rewriting the file while it is mapped is outside what we can guard.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+        // Traversal reads scattered nodes and leaves: no read-ahead, so pages a
+        // render never touches are never read (a hint; failure is harmless).
+        #[cfg(unix)]
+        let _ = map.advise(memmap2::Advice::Random);
         Self::validate(Backing::Mapped(map), path)
     }
 
