@@ -330,13 +330,23 @@ fn lsrender(scene: &Path, extra: &[&str], limit: Duration, tmp: &Path) -> Outcom
     let wall = t.elapsed().as_secs_f64();
     let stderr = std::fs::read_to_string(&err_path).unwrap_or_default();
     if !status.success() {
-        let msg = stderr
-            .lines()
-            .rev()
-            .find(|l| !l.trim().is_empty())
-            .unwrap_or("(no message)")
-            .trim_start_matches("lsrender: error: ")
-            .to_string();
+        let lines: Vec<&str> = stderr.lines().collect();
+        // A panic prints "thread '…' panicked at FILE:LINE:COL:" and then its
+        // message; an error, one "lsrender: error: …" line.
+        let msg = if let Some(i) = lines.iter().position(|l| l.contains("panicked at")) {
+            let at = lines[i].split("panicked at").nth(1).unwrap_or("").trim();
+            let what = lines.get(i + 1).copied().unwrap_or("").trim();
+            format!("panic at {} {what}", at.trim_end_matches(':'))
+        } else {
+            lines
+                .iter()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .copied()
+                .unwrap_or("(no message)")
+                .trim_start_matches("lsrender: error: ")
+                .to_string()
+        };
         return if msg.contains("needs about") {
             // The baker's up-front memory estimate: keep its own words.
             Outcome::Refused(msg.rsplit(": ").next().unwrap_or(&msg).to_string())
