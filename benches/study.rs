@@ -585,6 +585,9 @@ fn approximations(depth: u32, quick: bool) -> Vec<Shadow> {
             v.push(Shadow::Shaft { level, near });
         }
     }
+    for &near in nears {
+        v.push(Shadow::Solid { near });
+    }
     v
 }
 
@@ -750,7 +753,7 @@ fn tradeoff(quick: bool) {
     let tmp = tempfile::tempdir().expect("temp dir");
     r.line(format!(
         "Render time (one warm-up, then best of {reps}, {}×{}, {} threads) against image error of approximate shadows \
-         (`Shadow::Shaft {{ level, near }}`, spelled `approx:L,near=X`), for LOCAL line spaces \
+         (`Shadow::Shaft {{ level, near }}`, spelled `approx:L,near=X`, and `Shadow::Solid {{ near }}`, spelled `solid:near=X`), for LOCAL line spaces \
          (one per mesh, instanced) and one GLOBAL line space over the flattened scene \
          (`bake_global`), at equal n and d. Error against the same mode's exact image: RMSE \
          (linear RGB), mean LDR-FLIP (default {:.1} pixels per degree), and the share of shadow \
@@ -798,7 +801,14 @@ fn tradeoff(quick: bool) {
                 "tradeoff: {name} n{n} d{d} local ({} approximations)",
                 approx.len()
             ));
-            let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None)
+                .expect("placing the instances");
+            let solid_s = world.prepare(Shadow::Solid { near: 0.0 });
+            notes.push(format!(
+                "LOCAL n {n}, d {d}: solid root shafts of every asset built in {:.1} ms ({}; init, not render time).",
+                solid_s * 1e3,
+                human_bytes(world.solid_bytes() as u64)
+            ));
             let (local_exact, lr) = study_world(&world, &scene, "local", (n, d), &approx, reps);
             rows.extend(lr);
             progress(format!("tradeoff: {name} n{n} d{d} global bake"));
@@ -815,7 +825,13 @@ fn tradeoff(quick: bool) {
                 g.seconds,
                 human_bytes(g.asset.bytes().len() as u64)
             ));
-            let gworld = World::new(&scene, Mode::Global, TlasKind::Bvh, 0.0, Some(g));
+            let mut gworld = World::new(&scene, Mode::Global, TlasKind::Bvh, 0.0, Some(g))
+                .expect("placing the instances");
+            let solid_s = gworld.prepare(Shadow::Solid { near: 0.0 });
+            notes.push(format!(
+                "GLOBAL n {n}, d {d}: solid root shafts built in {:.1} ms.",
+                solid_s * 1e3
+            ));
             progress(format!("tradeoff: {name} n{n} d{d} global"));
             let (global_exact, gr) = study_world(&gworld, &scene, "global", (n, d), &approx, reps);
             let hits = local_exact
@@ -1026,7 +1042,8 @@ fn scaling(quick: bool) {
         let scene = load(&path);
         let mut res = Vec::new();
         for kind in [TlasKind::Bvh, TlasKind::List] {
-            let world = World::new(&scene, Mode::Local, kind, 0.0, None);
+            let world =
+                World::new(&scene, Mode::Local, kind, 0.0, None).expect("placing the instances");
             let (t, f) = best_of(5, &world, &scene, Shadow::Exact);
             let rays = f.primary_rays + f.shadow_rays;
             res.push((t, rays, f));
@@ -1141,12 +1158,13 @@ fn dynamic(quick: bool) {
         );
         let scene = load(&path);
         progress(format!("dynamic: {label}, {frames} frames"));
-        let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None);
+        let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None)
+            .expect("placing the instances");
         let (mut update, mut rend, mut rays) = (0.0, 0.0, 0u64);
         for k in 0..frames {
             let t = Instant::now();
             if k > 0 {
-                world.update(k as f64, None);
+                world.update(k as f64, None).expect("moving the instances");
             }
             update += t.elapsed().as_secs_f64();
             let t = Instant::now();

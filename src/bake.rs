@@ -46,6 +46,9 @@ pub enum BakeError {
         estimate: u64,
         available: u64,
     },
+    #[error("the asset would need about {} but format 1.x archives hold at most {} (rkyv's 32-bit offsets); lower n or depth, or split the mesh",
+        human_bytes(*bytes), human_bytes(format::MAX_ARCHIVE_BYTES))]
+    TooLarge { bytes: u64 },
     #[error("serialising the asset failed: {0}")]
     Serialize(String),
 }
@@ -201,6 +204,11 @@ pub fn bake(
             source_triangles: src.len(),
         });
     }
+    // The triangles alone may not fit an archive: refuse before any work.
+    let tri_bytes = src.len() as u64 * 36;
+    if tri_bytes > format::MAX_ARCHIVE_BYTES {
+        return Err(BakeError::TooLarge { bytes: tri_bytes });
+    }
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for &i in &kept {
         for v in src[i as usize].unwrap_or_default() {
@@ -238,6 +246,17 @@ pub fn bake(
     };
     let tree = ntree::build(grid, &triangles, &kept, |_| {});
     seconds.tree = t.elapsed().as_secs_f64();
+    // Every array's size is known now; refuse before the line spaces.
+    let nodes = tree.children.len() as u64;
+    let archive = 4 * nodes
+        + 8 * tree.occupancy.len() as u64
+        + 4 * shaft_words(p.n) as u64 * nodes
+        + 4 * (tree.leaf_offsets.len() + tree.leaf_tris.len()) as u64
+        + tri_bytes
+        + 4096;
+    if archive > format::MAX_ARCHIVE_BYTES {
+        return Err(BakeError::TooLarge { bytes: archive });
+    }
 
     on_phase("building the shaft mask table");
     let t = Instant::now();

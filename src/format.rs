@@ -576,6 +576,10 @@ impl<'a> AssetView<'a> {
     }
 }
 
+/// The largest archive format 1.x holds: rkyv's relative pointers are 32-bit
+/// signed offsets (the spec's §3).
+pub const MAX_ARCHIVE_BYTES: u64 = (1 << 31) - 1;
+
 /// Serialises an asset: header and archive, checksums filled in.
 pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, String> {
     let archive = rkyv::to_bytes::<rancor::Error>(data).map_err(|e| e.to_string())?;
