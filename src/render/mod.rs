@@ -92,16 +92,21 @@ impl World<'_> {
     /// exact) and carried to the world; the bound covers that interpolation
     /// and both transforms, scaled by the instance's stretch.
     pub fn surface(&self, hit: &SceneHit, dir: Vec3) -> Surface {
-        let (local, normal, p) = self.triangle(hit);
+        let (local, normal, m) = self.triangle(hit);
         let pl = local[0] + (local[1] - local[0]) * hit.u + (local[2] - local[0]) * hit.v;
-        let point = p.to_world.transform_point3(pl);
+        let point = m.transform_point3(pl.as_dvec3()).as_vec3();
         let m_local = local
             .iter()
             .fold(0.0f32, |m, v| m.max(v.abs().max_element()));
         let m_world = point
             .abs()
             .max_element()
-            .max(Vec3::from(p.to_world.translation).abs().max_element());
+            .max(m.translation.abs().max_element() as f32);
+        // Largest stretch of the transform (Frobenius bound).
+        let l = m.matrix3;
+        let stretch =
+            (l.x_axis.length_squared() + l.y_axis.length_squared() + l.z_axis.length_squared())
+                .sqrt() as f32;
         let normal = if normal.dot(dir) > 0.0 {
             -normal
         } else {
@@ -110,7 +115,7 @@ impl World<'_> {
         Surface {
             point,
             normal,
-            error: ROUNDING * (p.stretch * m_local + m_world),
+            error: ROUNDING * (stretch * m_local + m_world),
         }
     }
 }

@@ -11,7 +11,7 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use glam::{Affine3A, DAffine3, DVec3, Mat3A, Vec3};
+use glam::{DAffine3, DVec3, Vec3};
 
 use crate::bake::{self, Params};
 use crate::format::Asset;
@@ -41,17 +41,14 @@ pub struct SceneHit {
     pub v: f32,
 }
 
-/// An instance placed at one frame.
+/// An instance placed at one frame: what each ray needs, kept small (72
+/// bytes) because scenes hold thousands; the forward transform for shading is
+/// recomputed per hit from the instance.
 #[derive(Debug, Clone, Copy)]
 pub struct Placed {
-    /// Asset frame → world (the asset's frame offset folded in).
-    pub to_world: Affine3A,
-    pub to_local: Affine3A,
-    /// Local normals → world normals (inverse transpose), unnormalised.
-    pub normal: Mat3A,
+    /// World → asset frame, rows of a 3×4 matrix.
+    pub to_local: [[f32; 4]; 3],
     pub bounds: Aabb,
-    /// Largest stretch of `to_world` (Frobenius bound), for error bounds.
-    pub stretch: f32,
 }
 
 /// The flattened scene of the global baseline.
@@ -68,22 +65,34 @@ pub struct World<'a> {
     scene: &'a Scene,
     pub placed: Vec<Placed>,
     pub tlas: Tlas,
+    frame: f64,
     global: Option<GlobalBake>,
     /// Solid root shafts per asset (global mode: of the global asset), built
     /// only for [`Shadow::Solid`].
     solid: Option<Vec<SolidShafts>>,
 }
 
+/// Source → world `m` with the asset's frame offset folded in: asset frame →
+/// world.
+pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
+    m * DAffine3::from_translation(DVec3::from(asset.view().header.frame_offset))
+}
+
 impl Placed {
     /// Places `asset` with the source → world map `m`.
     pub fn new(asset: &Asset, m: DAffine3) -> Placed {
         let h = asset.view().header;
-        let m = m * DAffine3::from_translation(DVec3::from(h.frame_offset));
+        let m = asset_to_world(asset, m);
         let inv = m.inverse();
-        let to_world =
-            Affine3A::from_mat3_translation(m.matrix3.as_mat3(), m.translation.as_vec3());
-        let to_local =
-            Affine3A::from_mat3_translation(inv.matrix3.as_mat3(), inv.translation.as_vec3());
+        let (l, t) = (inv.matrix3, inv.translation);
+        let to_local = [0, 1, 2].map(|r| {
+            [
+                l.x_axis[r] as f32,
+                l.y_axis[r] as f32,
+                l.z_axis[r] as f32,
+                t[r] as f32,
+            ]
+        });
         let (lo, hi) = (
             DVec3::from(h.bounds_min.map(f64::from)),
             DVec3::from(h.bounds_max.map(f64::from)),
@@ -101,17 +110,29 @@ impl Placed {
         let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
         bounds.min -= Vec3::splat(pad);
         bounds.max += Vec3::splat(pad);
-        let l = m.matrix3;
-        Placed {
-            to_world,
-            to_local,
-            normal: Mat3A::from(inv.matrix3.transpose().as_mat3()),
-            bounds,
-            stretch: (l.x_axis.length_squared()
-                + l.y_axis.length_squared()
-                + l.z_axis.length_squared())
-            .sqrt() as f32,
-        }
+        Placed { to_local, bounds }
+    }
+
+    fn point(&self, p: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * p.x + r[k][1] * p.y + r[k][2] * p.z + r[k][3]
+        }))
+    }
+
+    fn vector(&self, d: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * d.x + r[k][1] * d.y + r[k][2] * d.z
+        }))
+    }
+
+    /// Local normals → world normals (the inverse transpose), unnormalised.
+    fn normal(&self, n: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[0][k] * n.x + r[1][k] * n.y + r[2][k] * n.z
+        }))
     }
 }
 
@@ -145,7 +166,7 @@ pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBa
         first.push(mesh.triangles.len() as u32);
         let a = &scene.assets[inst.asset as usize].asset;
         let v = a.view();
-        let m = inst.at(frame) * DAffine3::from_translation(DVec3::from(v.header.frame_offset));
+        let m = asset_to_world(a, inst.at(frame));
         // Dropped triangles are stored as zeros: they stay degenerate here,
         // so global indices line up with each asset's.
         for t in v.triangles.iter() {
@@ -186,6 +207,7 @@ impl<'a> World<'a> {
             scene,
             tlas: Tlas::build(tlas, &boxes),
             placed,
+            frame,
             global,
             solid: None,
         })
@@ -219,6 +241,7 @@ impl<'a> World<'a> {
     /// refit; nothing is re-baked (the global mode passes its new bake).
     pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) -> Result<()> {
         self.placed = place(self.scene, frame)?;
+        self.frame = frame;
         let boxes: Vec<Aabb> = self.placed.iter().map(|p| p.bounds).collect();
         self.tlas.refit(&boxes);
         if global.is_some() {
@@ -250,8 +273,8 @@ impl<'a> World<'a> {
     fn local_ray(&self, i: usize, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
         let p = &self.placed[i];
         Ray {
-            origin: p.to_local.transform_point3(origin),
-            dir: p.to_local.transform_vector3(dir),
+            origin: p.point(origin),
+            dir: p.vector(dir),
             tmin,
             tmax,
         }
@@ -386,15 +409,19 @@ impl<'a> World<'a> {
     }
 
     /// The hit triangle's corners in its asset's frame, its unit geometric
-    /// normal in the world, and its instance's placement.
-    pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3, &Placed) {
+    /// normal in the world, and the asset frame → world transform.
+    pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3, DAffine3) {
         let i = hit.instance as usize;
-        let asset = &self.scene.assets[self.scene.instances[i].asset as usize].asset;
+        let inst = &self.scene.instances[i];
+        let asset = &self.scene.assets[inst.asset as usize].asset;
         let t = &asset.view().triangles[hit.prim as usize];
-        let p = &self.placed[i];
         let local = [0, 1, 2].map(|k| Vec3::new(t[3 * k], t[3 * k + 1], t[3 * k + 2]));
-        let n = p.normal * (local[1] - local[0]).cross(local[2] - local[0]);
-        (local, n.normalize_or_zero(), p)
+        let n = self.placed[i].normal((local[1] - local[0]).cross(local[2] - local[0]));
+        (
+            local,
+            n.normalize_or_zero(),
+            asset_to_world(asset, inst.at(self.frame)),
+        )
     }
 }
 

@@ -69,7 +69,8 @@ pub struct Instance {
     pub material: u32,
     /// Source-mesh coordinates → world at frame 0.
     pub transform: DAffine3,
-    pub animation: Option<Animation>,
+    /// Boxed: most instances do not move, and scenes hold thousands.
+    pub animation: Option<Box<Animation>>,
 }
 
 /// Seconds per loading phase.
@@ -230,7 +231,7 @@ impl Scene {
             let animation = inst
                 .animation
                 .as_ref()
-                .map(|a| animation(a, transform.transform_point3(center)))
+                .map(|a| animation(a, transform.transform_point3(center)).map(Box::new))
                 .transpose()
                 .map_err(|e| anyhow::anyhow!(at(&e)))?;
             instances.push(Instance {
@@ -259,7 +260,7 @@ impl Scene {
 impl Instance {
     /// Source-mesh coordinates → world at `frame`.
     pub fn at(&self, frame: f64) -> DAffine3 {
-        match &self.animation {
+        match self.animation.as_deref() {
             None => self.transform,
             Some(Animation::Velocity {
                 linear,
