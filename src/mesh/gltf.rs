@@ -180,6 +180,12 @@ impl<'a> Flattener<'a> {
                 return Err(self.err(format!("{what}: indices are not unsigned scalars")));
             }
         }
+        // The gltf crate's readers panic on a byte stride shorter than one
+        // element (they split off `stride` bytes and read a whole element from
+        // them), and its validation does not rule that out, so it is refused here.
+        if short_stride(&position) || primitive.indices().is_some_and(|i| short_stride(&i)) {
+            return Err(self.err(format!("{what}: byteStride shorter than one element")));
+        }
         let count = position.count();
         let positions = reader
             .read_positions()
@@ -238,4 +244,15 @@ impl<'a> Flattener<'a> {
             .extend(triangles.map(|[a, b, c]| if mirrored { [a, c, b] } else { [a, b, c] }));
         Ok(())
     }
+}
+
+/// Whether a view `accessor` reads (its own, or a sparse part's) has a byte
+/// stride shorter than the element read through it.
+fn short_stride(accessor: &::gltf::Accessor) -> bool {
+    let short = |view: ::gltf::buffer::View, size: usize| view.stride().is_some_and(|s| s < size);
+    accessor.view().is_some_and(|v| short(v, accessor.size()))
+        || accessor.sparse().is_some_and(|s| {
+            short(s.values().view(), accessor.size())
+                || short(s.indices().view(), s.indices().index_type().size())
+        })
 }
