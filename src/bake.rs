@@ -49,6 +49,8 @@ pub enum BakeError {
     #[error("the asset would need about {} but format 1.x archives hold at most {} (rkyv's 32-bit offsets); lower n or depth, or split the mesh",
         human_bytes(*bytes), human_bytes(format::MAX_ARCHIVE_BYTES))]
     TooLarge { bytes: u64 },
+    #[error("the mesh spans {extent:e}, more than the {MAX_EXTENT:e} the f32 traversal is checked for; remove far-away vertices or split the mesh")]
+    TooWide { extent: f64 },
     #[error("serialising the asset failed: {0}")]
     Serialize(String),
 }
@@ -159,6 +161,11 @@ pub fn available_memory() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// The widest mesh baked (2^40 ≈ 1.1e12 units): the tracer's stepping in f32
+/// keeps its error bounds for root sizes up to this (the stress tests cover
+/// it); wider meshes are refused rather than traced wrongly.
+pub const MAX_EXTENT: f64 = (1u64 << 40) as f64;
+
 /// The source content hash stored in a baked file: XXH3-128 of the bytes.
 pub fn source_hash(source: &[u8]) -> [u8; 16] {
     xxhash_rust::xxh3::xxh3_128(source).to_le_bytes()
@@ -233,6 +240,10 @@ pub fn bake(
         })
         .collect();
     let (lo, hi) = (lo - offset, hi - offset);
+    let extent = (hi.as_dvec3() - lo.as_dvec3()).max_element();
+    if !(extent <= MAX_EXTENT) {
+        return Err(BakeError::TooWide { extent });
+    }
     let (root_min, root_size) = root_cube(lo, hi);
     seconds.prepare = t.elapsed().as_secs_f64();
 

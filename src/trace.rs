@@ -410,19 +410,21 @@ impl<'a> Tracer<'a> {
             let hi = (root_min + Vec3::splat(self.root_size) - o) * inv;
             (lo.min(hi), lo.max(hi))
         };
-        // Stepping-ray t = caller's t - t_shift.
+        // Stepping-ray t = caller's t - t_shift. Far origins are moved near
+        // the root first, exactly and with the true direction: over a long
+        // way the stepping direction's tiny substitutes would drift.
         let mut origin = s.pr.origin;
         let mut t_shift = 0.0f32;
+        let center = root_min + Vec3::splat(self.root_size * 0.5);
+        if (origin - center).abs().max_element() > 4.0 * self.root_size {
+            let (o, t) = rebase(s.pr.origin, s.pr.dir, root_min, self.root_size)?;
+            origin = o;
+            t_shift = t as f32;
+        }
         let (near, far) = chord(origin);
         let (t_near0, t_far0) = (near.max_element(), far.min_element());
         if !(t_near0 <= t_far0) {
             return None;
-        }
-        let center = root_min + Vec3::splat(self.root_size * 0.5);
-        if (origin - center).abs().max_element() > 4.0 * self.root_size && t_near0 > 0.0 {
-            let o = s.pr.origin.as_dvec3() + s.pr.dir.as_dvec3() * t_near0 as f64;
-            origin = o.as_vec3();
-            t_shift = t_near0;
         }
         let mut w = Walk {
             pos,
@@ -599,6 +601,47 @@ impl<'a> Tracer<'a> {
             t_end,
         }
     }
+}
+
+/// A point on the ray `origin + t·dir` a few root sizes before the root box
+/// (or the origin itself, if it is not before the box), and its `t`;
+/// `None` if the ray misses the box. Computed exactly: each step moves by a
+/// `t` rounded down to 29 significant bits, so `dir·t` (24 × 29 bits) is
+/// exact in f64 and its sum with the nearly opposite origin is exact
+/// (Sterbenz); a step closes all but 2^-20 of the distance, so origins out
+/// to f32's range need a handful of steps.
+fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Vec3, f64)> {
+    let (d, lo) = (dir.as_dvec3(), root_min.as_dvec3());
+    let size = f64::from(root_size);
+    let hi = lo + size;
+    let (mut o, mut t_total) = (origin.as_dvec3(), 0.0f64);
+    let slab = |o: glam::DVec3| {
+        let (mut entry, mut exit) = (0.0f64, f64::INFINITY);
+        for k in 0..3 {
+            if d[k] == 0.0 {
+                if o[k] < lo[k] || o[k] > hi[k] {
+                    return None;
+                }
+            } else {
+                let (a, b) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+                entry = entry.max(a.min(b));
+                exit = exit.min(a.max(b));
+            }
+        }
+        // Widened: the f64 bounds themselves are off by ulps of the distance.
+        (entry <= exit * (1.0 + 1e-9) + 1e-300).then_some(entry)
+    };
+    for _ in 0..8 {
+        let entry = slab(o)?;
+        let t = entry - (2.0 * size / d.abs().max_element()).max(entry / 1048576.0);
+        if t <= 0.0 {
+            break;
+        }
+        let t = f64::from_bits(t.to_bits() & !((1u64 << 24) - 1));
+        o += d * t;
+        t_total += t;
+    }
+    Some((o.as_vec3(), t_total))
 }
 
 /// Smallest direction component used for stepping (relative to the largest, 1..2).

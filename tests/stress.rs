@@ -1039,43 +1039,44 @@ fn non_finite_rays_are_errors_never_panics() {
                 }
             }
         }
-        // A valid world ray that overflows (or whose direction underflows to
-        // zero) in an instance's frame is refused (see
-        // `bug_finite_world_ray_overflowing_in_an_instance_frame_is_refused`):
-        // for those only "no panic" is checked.
-        let overflows = want.is_ok()
+        // A valid world ray is answered in every world, however extreme
+        // (far origins and tiny directions are carried over in f64), and the
+        // instanced world agrees with brute force over the instances.
+        if want.is_ok()
             && (r.origin.abs().max(r.dir.abs()).max_element() > 1e36
-                || r.dir.abs().max_element() < 1e-36);
-        if overflows {
+                || r.dir.abs().max_element() < 1e-36)
+        {
             overflow.add(1);
         }
         let w = world.closest_hit(r.origin, r.dir, r.tmin, r.tmax);
         let wb = brute_world.closest_hit(r.origin, r.dir, r.tmin, r.tmax);
-        if !overflows {
+        prop_assert!(
+            w.as_ref().err() == want.as_ref().err(),
+            "world {r:?}: {w:?}"
+        );
+        prop_assert!(
+            wb.as_ref().err() == want.as_ref().err(),
+            "brute world {r:?}: {wb:?}"
+        );
+        if let (Ok(a), Ok(b)) = (&w, &wb) {
             prop_assert!(
-                w.as_ref().err() == want.as_ref().err(),
-                "world {r:?}: {w:?}"
-            );
-            prop_assert!(
-                wb.as_ref().err() == want.as_ref().err(),
-                "brute world {r:?}: {wb:?}"
+                a.map(|h| (h.instance, h.prim)) == b.map(|h| (h.instance, h.prim)),
+                "world {r:?}: {a:?} vs brute {b:?}"
             );
         }
         for s in shadows {
             let o = world.occluded(r.origin, r.dir, r.tmin, r.tmax, s);
-            if !overflows {
-                prop_assert!(
-                    o.as_ref().err() == want.as_ref().err(),
-                    "world {s:?} {r:?}: {o:?}"
-                );
-            }
+            prop_assert!(
+                o.as_ref().err() == want.as_ref().err(),
+                "world {s:?} {r:?}: {o:?}"
+            );
         }
         Ok(())
     });
     eprintln!(
         "non-finite rays: {} rays (x2 assets, 3 accels, 6 shadow modes, 2 worlds), {} refused, \
          {} finite rays disagreeing with brute force, {} valid world rays beyond 1e36 \
-         or with directions below 1e-36 (no-panic check only: known bug)",
+         or with directions below 1e-36 (answered, checked against brute force)",
         rays.get(),
         errors.get(),
         disagree.get(),
@@ -1122,8 +1123,7 @@ fn non_finite_vertices_are_dropped_and_counted() {
             n,
             depth,
         });
-    let (cases, baked, refused, dropped, huge) = (
-        Count::default(),
+    let (cases, baked, refused, dropped) = (
         Count::default(),
         Count::default(),
         Count::default(),
@@ -1182,17 +1182,6 @@ fn non_finite_vertices_are_dropped_and_counted() {
                 let asset = asset.unwrap();
                 let ok = linespace::verify::verify(&asset);
                 prop_assert!(ok.is_ok(), "baked file does not verify: {:?}", ok);
-                // Triangles ~1e38 long break the traversal (see
-                // `bug_vertex_at_1e38_makes_traversal_miss_hits`): rays are
-                // compared only below that.
-                if m.positions
-                    .iter()
-                    .flatten()
-                    .any(|x| x.is_finite() && x.abs() > 1e31)
-                {
-                    huge.add(1);
-                    return Ok(());
-                }
                 let v = asset.view();
                 let (ls, brute) = (
                     Tracer::new(v, Accel::LineSpace),
@@ -1216,18 +1205,27 @@ fn non_finite_vertices_are_dropped_and_counted() {
                 refused.add(1);
                 prop_assert!(m.positions.iter().flatten().any(|x| x.abs() > 1e29), "{e}");
             }
+            Err(e @ BakeError::TooWide { .. }) => {
+                // Huge finite coordinates widen the mesh beyond the limit.
+                refused.add(1);
+                prop_assert!(
+                    m.positions
+                        .iter()
+                        .flatten()
+                        .any(|x| x.abs() as f64 > bake::MAX_EXTENT / 2.0),
+                    "{e}"
+                );
+            }
             Err(e) => prop_assert!(false, "unexpected bake error: {e}"),
         }
         Ok(())
     });
     eprintln!(
-        "non-finite vertices: {} meshes, {} baked ({} triangles dropped as non-finite), {} refused, \
-         {} with coordinates beyond 1e31 (rays not compared: known bug)",
+        "non-finite vertices: {} meshes, {} baked ({} triangles dropped as non-finite), {} refused",
         cases.get(),
         baked.get(),
         dropped.get(),
-        refused.get(),
-        huge.get()
+        refused.get()
     );
 }
 
@@ -1389,25 +1387,17 @@ fn non_finite_and_singular_scene_values_are_errors() {
 
 /// Found by `non_finite_vertices_are_dropped_and_counted` (proptest seed
 /// 0x3_0002, minimal case: torus(1, 0.3, 12, 8), vertex 93 y = f32::MAX,
-/// n = 2, depth = 1). The vertex is finite, so the baker keeps its
-/// triangles; the root cube's side then rounds to +inf in f32 and the file
-/// it writes is refused by `Asset::from_bytes` ("root box or bounds are not
-/// finite"). The bake should refuse such a mesh with a clear error (or drop
-/// the triangles), never write a file that cannot be opened.
+/// n = 2, depth = 1): the root cube's side rounded to +inf and the bake wrote
+/// a file `Asset::from_bytes` refused. Now such meshes are refused by the
+/// bake with their extent ([`bake::MAX_EXTENT`]).
 #[test]
-#[ignore = "bug: a finite vertex near f32::MAX bakes into a file that Asset::from_bytes refuses"]
-fn bug_vertex_near_f32_max_bakes_unopenable_file() {
+fn vertex_near_f32_max_is_refused_by_the_bake() {
     let mut m = generate::torus(1.0, 0.3, 12, 8);
     m.positions[93][1] = f32::MAX;
-    if let Ok((bytes, report)) = bake::bake(&m, Params { n: 2, depth: 1 }, [0; 16], &mut |_| {}) {
-        let opened = Asset::from_bytes(&bytes);
-        assert!(
-            opened.is_ok(),
-            "bake kept {} triangles and wrote a file that does not open: {:?}",
-            report.kept_triangles,
-            opened.err()
-        );
-    }
+    let err = bake::bake(&m, Params { n: 2, depth: 1 }, [0; 16], &mut |_| {})
+        .err()
+        .expect("a mesh spanning 3.4e38 must be refused");
+    assert!(err.to_string().contains("the mesh spans 3.4"), "{err}");
 }
 
 /// Found by `non_finite_rays_are_errors_never_panics` (proptest seed
@@ -1416,12 +1406,10 @@ fn bug_vertex_near_f32_max_bakes_unopenable_file() {
 /// `occluded` accept the ray (finite, non-zero direction), carry it into each
 /// instance's frame in f32, where a scale below 1 makes the origin overflow
 /// to infinity or a scale above 1 makes a tiny direction underflow to zero,
-/// and pass on the tracer's `Err(NotFinite)` / `Err(ZeroDirection)`: a valid
-/// ray is answered with an error. Local mode does the same for instances
-/// whose box the ray meets.
+/// and passed on the tracer's `Err(NotFinite)` / `Err(ZeroDirection)`: a valid
+/// ray was answered with an error. Such rays are now carried over in f64.
 #[test]
-#[ignore = "bug: World answers a valid ray with Err(NotFinite/ZeroDirection) when it over- or underflows in an instance's frame"]
-fn bug_finite_world_ray_overflowing_in_an_instance_frame_is_refused() {
+fn finite_world_rays_overflowing_in_an_instance_frame_are_answered() {
     let dir = tempfile::tempdir().unwrap();
     let scene = Scene::load(
         &small_scene(
@@ -1438,15 +1426,24 @@ fn bug_finite_world_ray_overflowing_in_an_instance_frame_is_refused() {
         (Vec3::new(0.0, 5.0, 0.0), Vec3::new(0.0, -1e-45, 0.0)),
     ];
     let mut failures = Vec::new();
+    let mut answers = Vec::new();
     for mode in [Mode::Local, Mode::Brute] {
         let world = World::new(&scene, mode, TlasKind::Bvh, 0.0, None).unwrap();
         for (origin, dir) in rays {
             let hit = world.closest_hit(origin, dir, 0.0, f32::INFINITY);
             let occ = world.occluded(origin, dir, 0.0, f32::INFINITY, Shadow::Exact);
-            if hit.is_err() || occ.is_err() {
-                failures.push(format!(
+            match (&hit, &occ) {
+                (Ok(h), Ok(o)) => {
+                    assert_eq!(
+                        h.is_some(),
+                        *o,
+                        "{mode:?} {origin:?} {dir:?}: {h:?} vs occluded {o}"
+                    );
+                    answers.push(h.map(|h| (h.instance, h.prim)));
+                }
+                _ => failures.push(format!(
                     "{mode:?} {origin:?} {dir:?}: closest {hit:?}, occluded {occ:?}"
-                ));
+                )),
             }
         }
     }
@@ -1454,34 +1451,55 @@ fn bug_finite_world_ray_overflowing_in_an_instance_frame_is_refused() {
         failures.is_empty(),
         "valid rays were refused: {failures:#?}"
     );
+    // Local and brute force agree; the second ray's hit lies at t = 5e45,
+    // beyond f32, so it is a miss in both.
+    assert_eq!(answers[..2], answers[2..]);
+    assert_eq!(answers[1], None);
 }
 
 /// Found by `non_finite_vertices_are_dropped_and_counted` (proptest seed
-/// 0x3_0002, minimal case: torus(1, 0.3, 12, 8) with vertex 0 x = -1e38 and
-/// vertex 93 y = 1e38, n = 2, depth = 2). The file opens and verifies, but
-/// the line-space traversal misses a hit that brute force finds on the
-/// ordinary-sized triangles near the origin.
+/// 0x3_0002: torus(1, 0.3, 12, 8) with vertex 0 x = -1e38 and vertex 93
+/// y = 1e38, n = 2, depth = 2): the file opened and verified, but traversal
+/// missed hits brute force found. Such meshes are now refused; a mesh just
+/// inside the limit bakes and traces exactly.
 #[test]
-#[ignore = "bug: with vertices at ±1e38 the traversal misses hits brute force finds"]
-fn bug_vertex_at_1e38_makes_traversal_miss_hits() {
+fn vertices_beyond_the_extent_limit_are_refused_and_inside_it_traced_exactly() {
     let mut m = generate::torus(1.0, 0.3, 12, 8);
     m.positions[0][0] = -1e38;
     m.positions[93][1] = 1e38;
+    let err = bake::bake(&m, Params { n: 2, depth: 2 }, [0; 16], &mut |_| {})
+        .err()
+        .expect("a mesh spanning 2e38 must be refused");
+    assert!(err.to_string().contains("the mesh spans"), "{err}");
+    // Two far vertices just inside the limit: the small triangles near the
+    // origin must still be found exactly.
+    let mut m = generate::torus(1.0, 0.3, 12, 8);
+    let far = (bake::MAX_EXTENT * 0.45) as f32;
+    m.positions[0][0] = -far;
+    m.positions[93][1] = far;
     let asset = bake_mesh(&m, 2, 2);
-    linespace::verify::verify(&asset).expect("the file verifies");
     let v = asset.view();
-    let r = Ray::new(
-        Vec3::new(0.80464756, -0.4346365, -2.8572073),
-        Vec3::new(0.021768222, 0.816324, 0.5771839),
-    );
-    let want = Tracer::new(v, Accel::Brute).closest_hit(&r).unwrap();
-    assert!(want.is_some());
-    let got: Vec<_> = [Accel::LineSpace, Accel::Tree]
-        .map(|a| (a, Tracer::new(v, a).closest_hit(&r).unwrap()))
-        .into_iter()
-        .filter(|(_, h)| !same_hit(*h, want))
-        .collect();
-    assert!(got.is_empty(), "{got:?}, brute force {want:?}");
+    let off = Vec3::from(v.header.frame_offset.map(|x| x as f32));
+    let mut rng = Rng(0x3_0002);
+    let mut compared = 0;
+    for _ in 0..2000 {
+        let o = Vec3::new(
+            rng.range(-3.0, 3.0),
+            rng.range(-3.0, 3.0),
+            rng.range(-3.0, 3.0),
+        ) - off;
+        let r = Ray::new(o, rng.unit());
+        let want = Tracer::new(v, Accel::Brute).closest_hit(&r).unwrap();
+        for a in [Accel::LineSpace, Accel::Tree] {
+            let got = Tracer::new(v, a).closest_hit(&r).unwrap();
+            assert!(
+                same_hit(got, want),
+                "{a:?} {r:?}: {got:?}, brute force {want:?}"
+            );
+        }
+        compared += want.is_some() as usize;
+    }
+    assert!(compared > 100, "{compared} hits compared");
 }
 
 // ---------------------------------------------------------------------------
@@ -1584,7 +1602,11 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
                     let corner = |i: usize| Vec3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
                     let local =
                         corner(0) + (corner(1) - corner(0)) * a + (corner(2) - corner(0)) * b;
-                    let target = p.to_world.transform_point3(local);
+                    let m = linespace::render::world::asset_to_world(
+                        &scene.assets[inst.asset as usize].asset,
+                        inst.at(0.0),
+                    );
+                    let target = m.transform_point3(local.as_dvec3()).as_vec3();
                     let o = target + rng.unit() * size * 10f32.powf(rng.range(0.0, 1.5));
                     let d = target - o;
                     let Ok(Some(hit)) = world.closest_hit(o, d, 0.0, f32::INFINITY) else {

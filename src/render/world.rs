@@ -270,14 +270,86 @@ impl<'a> World<'a> {
         }
     }
 
-    fn local_ray(&self, i: usize, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
+    /// The world ray in instance `i`'s asset frame, or `None` when it cannot
+    /// reach the asset's root box. Affine maps keep `t`, so the f32 transform
+    /// serves as it is; only where it over- or underflows (a far origin, a
+    /// subnormal direction) is the ray carried over in f64, its direction
+    /// scaled by a power of two and its origin moved to the root box's entry.
+    fn local_ray(
+        &self,
+        i: usize,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+    ) -> Option<LocalRay> {
         let p = &self.placed[i];
-        Ray {
+        let ray = Ray {
             origin: p.point(origin),
             dir: p.vector(dir),
             tmin,
             tmax,
+        };
+        if ray.origin.is_finite() && ray.dir.is_finite() && ray.dir != Vec3::ZERO {
+            return Some(LocalRay {
+                ray,
+                shift: 0.0,
+                scale: 1.0,
+            });
         }
+        let r = p.to_local.map(|row| row.map(f64::from));
+        let (o, d) = (origin.as_dvec3(), dir.as_dvec3());
+        let o = DVec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * o.x + r[k][1] * o.y + r[k][2] * o.z + r[k][3]
+        }));
+        let d = DVec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * d.x + r[k][1] * d.y + r[k][2] * d.z
+        }));
+        let m = d.abs().max_element();
+        if !(m > 0.0 && m.is_finite() && o.is_finite()) {
+            return None;
+        }
+        // t along `d / scale` is t along `d` times `scale` (exact: a power of two).
+        let scale = 2f64.powi(m.log2().floor() as i32);
+        let d = d / scale;
+        let h = self.asset_of(i).view().header;
+        let lo = Vec3::from(h.root_min).as_dvec3();
+        let hi = lo + f64::from(h.root_size);
+        // Hits must have a world `t` that f32 can hold.
+        let tmax = tmax.min(f32::MAX);
+        let (mut t0, mut t1) = (f64::from(tmin) * scale, f64::from(tmax) * scale);
+        for k in 0..3 {
+            let (a, b) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+            if a.is_nan() || b.is_nan() {
+                // Parallel to this slab: inside it or never.
+                if o[k] < lo[k] || o[k] > hi[k] {
+                    return None;
+                }
+                continue;
+            }
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        if !(t0 <= t1) {
+            return None;
+        }
+        // Start a little before the entry, so rounding keeps it outside.
+        let shift = (t0 - (hi - lo).max_element() / (d.abs().max_element() * 64.0)).max(0.0);
+        let start = o + d * shift;
+        Some(LocalRay {
+            ray: Ray {
+                origin: start.as_vec3(),
+                dir: d.as_vec3(),
+                tmin: ((f64::from(tmin) * scale - shift).max(0.0)) as f32,
+                tmax: (f64::from(tmax) * scale - shift) as f32,
+            },
+            shift,
+            scale,
+        })
+    }
+
+    fn asset_of(&self, instance: usize) -> &Asset {
+        &self.scene.assets[self.scene.instances[instance].asset as usize].asset
     }
 
     /// The closest hit along `origin + t·dir`, `t` in `[tmin, tmax]`.
@@ -323,11 +395,12 @@ impl<'a> World<'a> {
                 let mut err = None;
                 self.tlas.closest(origin, dir, tmin, tmax, |i, tmax| {
                     let i = i as usize;
-                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
-                    match self.tracer(i, Accel::LineSpace).closest_hit(&ray) {
-                        Ok(Some(h)) => take(&mut best, i, h),
-                        Ok(None) => {}
-                        Err(e) => err = Some(e),
+                    if let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) {
+                        match self.tracer(i, Accel::LineSpace).closest_hit(&l.ray) {
+                            Ok(Some(h)) => take(&mut best, i, l.world(h)),
+                            Ok(None) => {}
+                            Err(e) => err = Some(e),
+                        }
                     }
                     best.map_or(tmax, |b| b.t)
                 });
@@ -337,9 +410,11 @@ impl<'a> World<'a> {
                 let mut best: Option<SceneHit> = None;
                 for i in 0..self.placed.len() {
                     let tmax = best.map_or(tmax, |b| b.t);
-                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
-                    if let Some(h) = self.tracer(i, Accel::Brute).closest_hit(&ray)? {
-                        take(&mut best, i, h);
+                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                        continue;
+                    };
+                    if let Some(h) = self.tracer(i, Accel::Brute).closest_hit(&l.ray)? {
+                        take(&mut best, i, l.world(h));
                     }
                 }
                 Ok(best)
@@ -385,8 +460,10 @@ impl<'a> World<'a> {
                 let mut err = None;
                 let hit = self.tlas.any(origin, dir, tmin, tmax, |i| {
                     let i = i as usize;
-                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
-                    match self.tracer(i, Accel::LineSpace).occluded(&ray, shadow) {
+                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                        return false;
+                    };
+                    match self.tracer(i, Accel::LineSpace).occluded(&l.ray, shadow) {
                         Ok(b) => b,
                         Err(e) => {
                             err = Some(e);
@@ -398,8 +475,10 @@ impl<'a> World<'a> {
             }
             Mode::Brute => {
                 for i in 0..self.placed.len() {
-                    let ray = self.local_ray(i, origin, dir, tmin, tmax);
-                    if self.tracer(i, Accel::Brute).any_hit(&ray)? {
+                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                        continue;
+                    };
+                    if self.tracer(i, Accel::Brute).any_hit(&l.ray)? {
                         return Ok(true);
                     }
                 }
@@ -422,6 +501,23 @@ impl<'a> World<'a> {
             n.normalize_or_zero(),
             asset_to_world(asset, inst.at(self.frame)),
         )
+    }
+}
+
+/// A world ray carried into an asset's frame: world `t` = (local `t` +
+/// `shift`) / `scale` (an identity on the usual path).
+struct LocalRay {
+    ray: Ray,
+    shift: f64,
+    scale: f64,
+}
+
+impl LocalRay {
+    fn world(&self, mut h: Hit) -> Hit {
+        if self.scale != 1.0 || self.shift != 0.0 {
+            h.t = ((f64::from(h.t) + self.shift) / self.scale) as f32;
+        }
+        h
     }
 }
 
