@@ -1395,8 +1395,7 @@ fn vertex_near_f32_max_is_refused_by_the_bake() {
     let mut m = generate::torus(1.0, 0.3, 12, 8);
     m.positions[93][1] = f32::MAX;
     let err = bake::bake(&m, Params { n: 2, depth: 1 }, [0; 16], &mut |_| {})
-        .err()
-        .expect("a mesh spanning 3.4e38 must be refused");
+        .expect_err("a mesh spanning 3.4e38 must be refused");
     assert!(err.to_string().contains("the mesh spans 3.4"), "{err}");
 }
 
@@ -1468,8 +1467,7 @@ fn vertices_beyond_the_extent_limit_are_refused_and_inside_it_traced_exactly() {
     m.positions[0][0] = -1e38;
     m.positions[93][1] = 1e38;
     let err = bake::bake(&m, Params { n: 2, depth: 2 }, [0; 16], &mut |_| {})
-        .err()
-        .expect("a mesh spanning 2e38 must be refused");
+        .expect_err("a mesh spanning 2e38 must be refused");
     assert!(err.to_string().contains("the mesh spans"), "{err}");
     // Two far vertices just inside the limit: the small triangles near the
     // origin must still be found exactly.
