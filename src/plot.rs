@@ -9,7 +9,6 @@
 //! series is broken there. Degenerate ranges (no points, one point, all values
 //! equal) are widened to a small range around the value.
 
-use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use image::ImageEncoder;
@@ -63,25 +62,11 @@ pub fn scatter_png_sized(
 ) -> Result<(), String> {
     let canvas = render(width, height, title, x_label, y_label, series)?;
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".plot-")
-        .suffix(".png.tmp")
-        .tempfile_in(dir)
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&canvas.px, width, height, image::ExtendedColorType::Rgb8)
         .map_err(|e| err(&e))?;
-    {
-        let mut w = BufWriter::new(tmp.as_file_mut());
-        image::codecs::png::PngEncoder::new(&mut w)
-            .write_image(&canvas.px, width, height, image::ExtendedColorType::Rgb8)
-            .map_err(|e| err(&e))?;
-        w.flush().map_err(|e| err(&e))?;
-    }
-    tmp.as_file().sync_all().map_err(|e| err(&e))?;
-    tmp.persist(path).map_err(|e| err(&e.error))?;
-    Ok(())
+    crate::format::write_atomic(path, &png).map_err(|e| err(&e))
 }
 
 // ---------------------------------------------------------------------------

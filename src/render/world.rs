@@ -348,6 +348,30 @@ impl<'a> World<'a> {
         })
     }
 
+    /// The global bake, its tracer and the world ray in its frame.
+    fn global_query(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+    ) -> (&GlobalBake, Tracer<'_>, Ray) {
+        let g = self.global.as_ref().expect("global mode has a bake");
+        let v = g.asset.view();
+        let tracer = Tracer::new(v, Accel::LineSpace);
+        let tracer = match &self.solid {
+            Some(s) => tracer.with_solid(&s[0]),
+            None => tracer,
+        };
+        let ray = Ray {
+            origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
+            dir,
+            tmin,
+            tmax,
+        };
+        (g, tracer, ray)
+    }
+
     fn asset_of(&self, instance: usize) -> &Asset {
         &self.scene.assets[self.scene.instances[instance].asset as usize].asset
     }
@@ -370,15 +394,8 @@ impl<'a> World<'a> {
         .check()?;
         match self.mode {
             Mode::Global => {
-                let g = self.global.as_ref().expect("global mode has a bake");
-                let v = g.asset.view();
-                let ray = Ray {
-                    origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
-                    dir,
-                    tmin,
-                    tmax,
-                };
-                let hit = Tracer::new(v, Accel::LineSpace).closest_hit(&ray)?;
+                let (g, tracer, ray) = self.global_query(origin, dir, tmin, tmax);
+                let hit = tracer.closest_hit(&ray)?;
                 Ok(hit.map(|h| {
                     let inst = g.first.partition_point(|&f| f <= h.prim) - 1;
                     SceneHit {
@@ -441,20 +458,8 @@ impl<'a> World<'a> {
         .check()?;
         match self.mode {
             Mode::Global => {
-                let g = self.global.as_ref().expect("global mode has a bake");
-                let v = g.asset.view();
-                let ray = Ray {
-                    origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
-                    dir,
-                    tmin,
-                    tmax,
-                };
-                let t = Tracer::new(v, Accel::LineSpace);
-                match &self.solid {
-                    Some(s) => t.with_solid(&s[0]),
-                    None => t,
-                }
-                .occluded(&ray, shadow)
+                let (_, tracer, ray) = self.global_query(origin, dir, tmin, tmax);
+                tracer.occluded(&ray, shadow)
             }
             Mode::Local => {
                 let mut err = None;
