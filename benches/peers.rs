@@ -1,0 +1,840 @@
+//! The peer benchmark: our line spaces over an N-tree against Embree 3 and
+//! obvhs 0.4 (CWBVH), built from the same triangles and timed on the same rays
+//! in the same run; prints Markdown tables.
+//!
+//! `cargo bench --features peers --bench peers` (needs Debian's
+//! `libembree-dev`), `-- --quick` for the bunny only on fewer rays.
+//! Every ratio compares numbers measured in this run on this machine.
+//!
+//! Triangles: the baked asset's triangles in its local frame, degenerate ones
+//! left out (they never hit); Embree gets them indexed (the mesh's vertices
+//! moved to the same local frame, bit for bit), obvhs as a triangle list, and
+//! each keeps a map to the source index our tracer reports as `prim`.
+//! Embree is driven through the `embree` crate's `sys` bindings: its safe
+//! `Device` hides the handle a memory monitor needs.
+
+use std::ffi::c_void;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::time::{Duration, Instant};
+
+use embree::sys;
+use glam::Vec3;
+use glam_obvhs::Vec3A;
+use linespace::bake::{self, human_bytes, Params};
+use linespace::format::{self, Asset};
+use linespace::geom::triangle_is_valid;
+use linespace::mesh;
+use linespace::trace::{Accel, Ray, Tracer};
+use obvhs::cwbvh::{builder::build_cwbvh_from_tris, CwBvh};
+use obvhs::ray::RayHit as ORayHit;
+use obvhs::triangle::Triangle;
+use obvhs::BvhBuildParams;
+use rayon::prelude::*;
+
+fn data(name: &str) -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(name);
+    assert!(
+        p.exists(),
+        "{} is missing (the benchmarks need ../shared/data)",
+        p.display()
+    );
+    p
+}
+
+/// What framing and secondary rays need of a scene.
+#[derive(Clone, Copy)]
+struct Frame {
+    lo: Vec3,
+    hi: Vec3,
+    /// Offset of secondary rays' origins along the ray (`root_size · 1e-4`).
+    eps: f32,
+}
+
+impl Frame {
+    fn of(a: &Asset) -> Frame {
+        Frame {
+            lo: Vec3::from(a.header.bounds_min),
+            hi: Vec3::from(a.header.bounds_max),
+            eps: a.header.root_size * 1e-4,
+        }
+    }
+
+    /// The point light of `lsbench`: above, left and behind the mesh.
+    fn light(&self) -> Vec3 {
+        (self.lo + self.hi) * 0.5 + Vec3::new(-1.0, 2.0, -0.5) * (self.hi - self.lo).length()
+    }
+
+    /// Camera rays of `lsbench`: `w × h` from the front (−z view, 40° vertical
+    /// field of view, the bounds' sphere a little taller than the frame).
+    fn camera_rays(&self, w: u32, h: u32) -> Vec<Ray> {
+        let c = (self.lo + self.hi) * 0.5;
+        let r = (self.hi - self.lo).length() * 0.5;
+        let fov = 40f32.to_radians();
+        let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 0.8);
+        let th = (fov * 0.5).tan();
+        let aspect = w as f32 / h as f32;
+        let mut out = Vec::with_capacity((w * h) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
+                let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
+                out.push(Ray::new(eye, Vec3::new(sx, sy, -1.0).normalize()));
+            }
+        }
+        out
+    }
+
+    /// The shadow ray of `lsbench` from the hit at `t` on `r`: a segment
+    /// ending at the light.
+    fn shadow_ray(&self, r: &Ray, t: f32) -> Ray {
+        let p = r.origin + r.dir * t;
+        let d = self.light() - p;
+        Ray {
+            origin: p,
+            dir: d,
+            tmin: self.eps / d.length(),
+            tmax: 1.0,
+        }
+    }
+}
+
+/// SplitMix64: a seeded stream for the diffuse directions.
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn unit(state: &mut u64) -> f32 {
+    (splitmix(state) >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Shadow rays and cosine-distributed diffuse rays from our closest hits of
+/// the camera rays (the diffuse hemisphere faces the camera ray's side).
+fn secondary_rays(a: &Asset, f: &Frame, cam: &[Ray]) -> (Vec<Ray>, Vec<Ray>) {
+    let t = Tracer::new(a.view(), Accel::LineSpace);
+    let tris = a.view().triangles;
+    let hits: Vec<(usize, f32, u32)> = cam
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, r)| t.closest_hit(r).unwrap().map(|h| (i, h.t, h.prim)))
+        .collect();
+    let shadow = hits
+        .iter()
+        .map(|&(i, t, _)| f.shadow_ray(&cam[i], t))
+        .collect();
+    let diffuse = hits
+        .iter()
+        .map(|&(i, t, prim)| {
+            let r = &cam[i];
+            let v = tris[prim as usize];
+            let (a, b, c) = (
+                Vec3::new(v[0], v[1], v[2]),
+                Vec3::new(v[3], v[4], v[5]),
+                Vec3::new(v[6], v[7], v[8]),
+            );
+            let mut n = (b - a).cross(c - a).normalize();
+            if n.dot(r.dir) > 0.0 {
+                n = -n;
+            }
+            let (u, w) = n.any_orthonormal_pair();
+            let mut s = 0x5eed ^ ((i as u64) << 20);
+            let (r1, r2) = (unit(&mut s), unit(&mut s));
+            let phi = std::f32::consts::TAU * r1;
+            let sr = r2.sqrt();
+            let d = (u * phi.cos() * sr + w * phi.sin() * sr + n * (1.0 - r2).max(0.0).sqrt())
+                .normalize();
+            Ray {
+                origin: r.origin + r.dir * t,
+                dir: d,
+                tmin: f.eps,
+                tmax: f32::INFINITY,
+            }
+        })
+        .collect();
+    (shadow, diffuse)
+}
+
+/// The peers' input: the asset's kept triangles in its local frame.
+struct PeerInput {
+    /// Every mesh vertex, in the asset's local frame.
+    positions: Vec<[f32; 3]>,
+    /// Vertex indices of the kept triangles.
+    indices: Vec<[u32; 3]>,
+    /// The kept triangles' vertices (what our tracer tests, bit for bit).
+    soup: Vec<[f32; 9]>,
+    /// Source index of each kept triangle.
+    kept: Vec<u32>,
+}
+
+impl PeerInput {
+    fn new(m: &mesh::TriMesh, a: &Asset) -> PeerInput {
+        let off = Vec3::from(a.header.frame_offset.map(|x| x as f32));
+        assert_eq!(
+            off.as_dvec3().to_array(),
+            a.header.frame_offset,
+            "frame offset is not an f32"
+        );
+        let positions: Vec<[f32; 3]> = m
+            .positions
+            .iter()
+            .map(|p| (Vec3::from(*p) - off).to_array())
+            .collect();
+        let tris = a.view().triangles;
+        let mut out = PeerInput {
+            positions,
+            indices: vec![],
+            soup: vec![],
+            kept: vec![],
+        };
+        for (i, t) in tris.iter().enumerate() {
+            let v = [
+                Vec3::new(t[0], t[1], t[2]),
+                Vec3::new(t[3], t[4], t[5]),
+                Vec3::new(t[6], t[7], t[8]),
+            ];
+            if !triangle_is_valid(v) {
+                continue; // dropped by the baker: zero, never hit
+            }
+            let idx = m.triangles[i];
+            for k in 0..3 {
+                let p = out.positions[idx[k] as usize];
+                assert_eq!(
+                    p.map(f32::to_bits),
+                    [t[3 * k], t[3 * k + 1], t[3 * k + 2]].map(f32::to_bits),
+                    "triangle {i}: indexed vertex differs from the asset's"
+                );
+            }
+            out.indices.push(idx);
+            out.soup.push(*t);
+            out.kept.push(i as u32);
+        }
+        out
+    }
+
+    /// Little-endian dump for the first-frame child processes.
+    fn write(&self, f: &Frame, path: &Path) {
+        let mut b: Vec<u8> = vec![];
+        for x in f.lo.to_array().into_iter().chain(f.hi.to_array()) {
+            b.extend(x.to_le_bytes());
+        }
+        b.extend(f.eps.to_le_bytes());
+        b.extend((self.positions.len() as u64).to_le_bytes());
+        b.extend((self.indices.len() as u64).to_le_bytes());
+        b.extend(bytemuck::cast_slice(&self.positions));
+        b.extend(bytemuck::cast_slice(&self.indices));
+        b.extend(bytemuck::cast_slice(&self.soup));
+        b.extend(bytemuck::cast_slice(&self.kept));
+        std::fs::write(path, b).unwrap();
+    }
+
+    fn read(path: &Path) -> (Frame, PeerInput) {
+        let b = std::fs::read(path).unwrap();
+        let f32_at = |i: usize| f32::from_le_bytes(b[4 * i..4 * i + 4].try_into().unwrap());
+        let frame = Frame {
+            lo: Vec3::new(f32_at(0), f32_at(1), f32_at(2)),
+            hi: Vec3::new(f32_at(3), f32_at(4), f32_at(5)),
+            eps: f32_at(6),
+        };
+        let nv = u64::from_le_bytes(b[28..36].try_into().unwrap()) as usize;
+        let nt = u64::from_le_bytes(b[36..44].try_into().unwrap()) as usize;
+        let mut at = 44;
+        let mut take = |out: &mut [u8]| {
+            out.copy_from_slice(&b[at..at + out.len()]);
+            at += out.len();
+        };
+        let mut positions = vec![[0f32; 3]; nv];
+        let mut indices = vec![[0u32; 3]; nt];
+        let mut soup = vec![[0f32; 9]; nt];
+        let mut kept = vec![0u32; nt];
+        take(bytemuck::cast_slice_mut(&mut positions));
+        take(bytemuck::cast_slice_mut(&mut indices));
+        take(bytemuck::cast_slice_mut(&mut soup));
+        take(bytemuck::cast_slice_mut(&mut kept));
+        (
+            frame,
+            PeerInput {
+                positions,
+                indices,
+                soup,
+                kept,
+            },
+        )
+    }
+}
+
+// ---------------------------------------------------------------- Embree 3
+
+/// Bytes Embree holds, as its memory monitor reports them.
+static EMBREE_BYTES: AtomicI64 = AtomicI64::new(0);
+
+unsafe extern "C" fn embree_monitor(_: *mut c_void, bytes: sys::ssize_t, _post: bool) -> bool {
+    EMBREE_BYTES.fetch_add(bytes as i64, Ordering::Relaxed);
+    true
+}
+
+struct EmbreeDevice(sys::RTCDevice);
+
+impl EmbreeDevice {
+    fn new() -> EmbreeDevice {
+        // SAFETY: a null configuration is Embree's default; the monitor is a
+        // plain function that only touches an atomic.
+        unsafe {
+            let d = sys::rtcNewDevice(std::ptr::null());
+            assert!(!d.is_null(), "rtcNewDevice failed");
+            sys::rtcSetDeviceMemoryMonitorFunction(d, Some(embree_monitor), std::ptr::null_mut());
+            EmbreeDevice(d)
+        }
+    }
+}
+
+impl Drop for EmbreeDevice {
+    fn drop(&mut self) {
+        // SAFETY: the handle came from rtcNewDevice; scenes hold their own reference.
+        unsafe { sys::rtcReleaseDevice(self.0) }
+    }
+}
+
+/// A committed Embree scene of one triangle geometry (default flags and
+/// build quality).
+struct Embree {
+    scene: sys::RTCScene,
+    /// Embree's `primID` → source triangle index.
+    map: Vec<u32>,
+    /// Memory the device reported for the scene: buffers and BVH.
+    bytes: i64,
+}
+
+// SAFETY: a committed scene is immutable and Embree's queries are thread-safe.
+unsafe impl Sync for Embree {}
+unsafe impl Send for Embree {}
+
+impl Embree {
+    fn build(dev: &EmbreeDevice, input: &PeerInput) -> Embree {
+        let before = EMBREE_BYTES.load(Ordering::Relaxed);
+        // SAFETY: the buffers are allocated by Embree with the counts written
+        // here (vertex stride 16, so the last vertex may be read as 16 bytes),
+        // and are filled before the geometry is committed.
+        unsafe {
+            let scene = sys::rtcNewScene(dev.0);
+            let geom = sys::rtcNewGeometry(dev.0, embree::GeometryType::TRIANGLE);
+            let vb = sys::rtcSetNewGeometryBuffer(
+                geom,
+                embree::BufferType::VERTEX,
+                0,
+                embree::Format::FLOAT3,
+                16,
+                input.positions.len(),
+            ) as *mut [f32; 4];
+            let vb = std::slice::from_raw_parts_mut(vb, input.positions.len());
+            for (d, s) in vb.iter_mut().zip(&input.positions) {
+                *d = [s[0], s[1], s[2], 0.0];
+            }
+            let ib = sys::rtcSetNewGeometryBuffer(
+                geom,
+                embree::BufferType::INDEX,
+                0,
+                embree::Format::UINT3,
+                12,
+                input.indices.len(),
+            ) as *mut [u32; 3];
+            std::slice::from_raw_parts_mut(ib, input.indices.len()).copy_from_slice(&input.indices);
+            sys::rtcCommitGeometry(geom);
+            sys::rtcAttachGeometry(scene, geom);
+            sys::rtcReleaseGeometry(geom);
+            sys::rtcCommitScene(scene);
+            let err = sys::rtcGetDeviceError(dev.0);
+            assert!(err == embree::Error::NONE, "Embree error {err:?}");
+            Embree {
+                scene,
+                map: input.kept.clone(),
+                bytes: EMBREE_BYTES.load(Ordering::Relaxed) - before,
+            }
+        }
+    }
+
+    fn ray(r: &Ray) -> sys::RTCRay {
+        sys::RTCRay {
+            org_x: r.origin.x,
+            org_y: r.origin.y,
+            org_z: r.origin.z,
+            tnear: r.tmin,
+            dir_x: r.dir.x,
+            dir_y: r.dir.y,
+            dir_z: r.dir.z,
+            time: 0.0,
+            tfar: r.tmax,
+            mask: u32::MAX,
+            id: 0,
+            flags: 0,
+        }
+    }
+
+    #[inline]
+    fn closest(&self, r: &Ray) -> Option<(u32, f32)> {
+        let mut rh = sys::RTCRayHit {
+            ray: Self::ray(r),
+            hit: embree::Hit::new(),
+        };
+        let mut ctx = embree::IntersectContext::incoherent();
+        // SAFETY: a committed scene, a valid context and ray.
+        unsafe { sys::rtcIntersect1(self.scene, &mut ctx, &mut rh) };
+        (rh.hit.geomID != u32::MAX).then(|| (self.map[rh.hit.primID as usize], rh.ray.tfar))
+    }
+
+    #[inline]
+    fn any(&self, r: &Ray) -> bool {
+        let mut ray = Self::ray(r);
+        let mut ctx = embree::IntersectContext::incoherent();
+        // SAFETY: as above.
+        unsafe { sys::rtcOccluded1(self.scene, &mut ctx, &mut ray) };
+        ray.tfar == f32::NEG_INFINITY
+    }
+}
+
+impl Drop for Embree {
+    fn drop(&mut self) {
+        // SAFETY: the handle came from rtcNewScene.
+        unsafe { sys::rtcReleaseScene(self.scene) }
+    }
+}
+
+// ---------------------------------------------------------------- obvhs
+
+/// A CWBVH (`BvhBuildParams::medium_build`, parallel build) with its
+/// triangles stored in leaf order.
+struct Obvhs {
+    bvh: CwBvh,
+    tris: Vec<Triangle>,
+    /// Leaf-order index → source triangle index.
+    map: Vec<u32>,
+}
+
+fn v3a(v: Vec3) -> Vec3A {
+    Vec3A::new(v.x, v.y, v.z)
+}
+
+impl Obvhs {
+    fn build(input: &PeerInput) -> Obvhs {
+        let tris: Vec<Triangle> = input
+            .soup
+            .iter()
+            .map(|t| Triangle {
+                v0: Vec3A::new(t[0], t[1], t[2]),
+                v1: Vec3A::new(t[3], t[4], t[5]),
+                v2: Vec3A::new(t[6], t[7], t[8]),
+            })
+            .collect();
+        let bvh = build_cwbvh_from_tris(
+            &tris,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
+        let ordered = bvh
+            .primitive_indices
+            .iter()
+            .map(|&i| tris[i as usize])
+            .collect();
+        let map = bvh
+            .primitive_indices
+            .iter()
+            .map(|&i| input.kept[i as usize])
+            .collect();
+        Obvhs {
+            bvh,
+            tris: ordered,
+            map,
+        }
+    }
+
+    /// Nodes, primitive indices and the triangles the traversal tests.
+    fn bytes(&self) -> usize {
+        std::mem::size_of_val(&self.bvh.nodes[..])
+            + std::mem::size_of_val(&self.bvh.primitive_indices[..])
+            + std::mem::size_of_val(&self.tris[..])
+    }
+
+    fn ray(r: &Ray) -> obvhs::ray::Ray {
+        obvhs::ray::Ray::new(v3a(r.origin), v3a(r.dir), r.tmin, r.tmax)
+    }
+
+    #[inline]
+    fn closest(&self, r: &Ray) -> Option<(u32, f32)> {
+        let mut hit = ORayHit::none();
+        self.bvh
+            .ray_traverse(Self::ray(r), &mut hit, |ray, id| {
+                self.tris[id].intersect(ray)
+            })
+            .then(|| (self.map[hit.primitive_id as usize], hit.t))
+    }
+
+    #[inline]
+    fn any(&self, r: &Ray) -> bool {
+        !self
+            .bvh
+            .ray_traverse_miss(Self::ray(r), |ray, id| self.tris[id].intersect(ray))
+    }
+}
+
+// ---------------------------------------------------------------- timing
+
+fn rate(rays: &[Ray], f: impl Fn(&Ray) -> bool + Sync, threads: bool, reps: usize) -> f64 {
+    let run = || -> Duration {
+        let t = Instant::now();
+        let hits = if threads {
+            rays.par_iter().filter(|r| f(r)).count()
+        } else {
+            rays.iter().filter(|r| f(r)).count()
+        };
+        std::hint::black_box(hits);
+        t.elapsed()
+    };
+    run(); // warm-up
+    let best = (0..reps).map(|_| run()).min().unwrap();
+    rays.len() as f64 / best.as_secs_f64() / 1e6
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median wall time of `reps` runs of `f`, and its last result.
+fn timed<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut times = vec![];
+    let mut out = None;
+    for _ in 0..reps {
+        drop(out.take());
+        let t = Instant::now();
+        let r = f();
+        times.push(t.elapsed().as_secs_f64());
+        out = Some(r);
+    }
+    (median(times), out.unwrap())
+}
+
+/// Closest hits of ours against a peer's: (ties, disagreements). A tie is a
+/// different triangle at `t` equal within 1e-6 relative.
+fn compare_closest(ours: &[Option<(u32, f32)>], theirs: &[Option<(u32, f32)>]) -> (usize, usize) {
+    let (mut ties, mut bad) = (0, 0);
+    for (a, b) in ours.iter().zip(theirs) {
+        match (a, b) {
+            (None, None) => {}
+            (Some((pa, ta)), Some((pb, tb))) if pa != pb => {
+                if (ta - tb).abs() <= 1e-6 * ta.abs().max(tb.abs()) {
+                    ties += 1;
+                } else {
+                    bad += 1;
+                }
+            }
+            (Some(_), Some(_)) => {}
+            _ => bad += 1,
+        }
+    }
+    (ties, bad)
+}
+
+// ---------------------------------------------------------------- first frame
+
+const FRAME_W: u32 = 640;
+const FRAME_H: u32 = 480;
+
+/// One frame: closest hits of the camera rays, one shadow ray per hit.
+/// Returns (hits, shadowed).
+fn frame(
+    f: &Frame,
+    closest: impl Fn(&Ray) -> Option<f32> + Sync,
+    any: impl Fn(&Ray) -> bool + Sync,
+) -> (usize, usize) {
+    let cam = f.camera_rays(FRAME_W, FRAME_H);
+    cam.par_iter()
+        .map(|r| match closest(r) {
+            Some(t) => (1, any(&f.shadow_ray(r, t)) as usize),
+            None => (0, 0),
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// The child process: prints `FF <open or build ms> <total ms> <hits> <shadowed>`.
+fn first_frame_child(system: &str, path: &Path) {
+    let (start, ready, counts);
+    match system {
+        "ours" => {
+            start = Instant::now();
+            let a = Asset::open(path).unwrap();
+            let t = Tracer::new(a.view(), Accel::LineSpace);
+            ready = start.elapsed();
+            counts = frame(
+                &Frame::of(&a),
+                |r| t.closest_hit(r).unwrap().map(|h| h.t),
+                |r| t.any_hit(r).unwrap(),
+            );
+        }
+        "embree" => {
+            let (f, input) = PeerInput::read(path);
+            start = Instant::now();
+            let dev = EmbreeDevice::new();
+            let e = Embree::build(&dev, &input);
+            ready = start.elapsed();
+            counts = frame(&f, |r| e.closest(r).map(|h| h.1), |r| e.any(r));
+        }
+        "obvhs" => {
+            let (f, input) = PeerInput::read(path);
+            start = Instant::now();
+            let o = Obvhs::build(&input);
+            ready = start.elapsed();
+            counts = frame(&f, |r| o.closest(r).map(|h| h.1), |r| o.any(r));
+        }
+        _ => panic!("unknown system {system}"),
+    }
+    let total = start.elapsed();
+    println!(
+        "FF {} {} {} {}",
+        ready.as_secs_f64() * 1e3,
+        total.as_secs_f64() * 1e3,
+        counts.0,
+        counts.1
+    );
+}
+
+/// Runs the child `reps` times: medians of (ready ms, total ms), and the counts.
+fn first_frame(system: &str, path: &Path, reps: usize) -> (f64, f64, usize, usize) {
+    let mut ready = vec![];
+    let mut total = vec![];
+    let mut counts = (0, 0);
+    for _ in 0..reps {
+        let out = Command::new(std::env::current_exe().unwrap())
+            .arg("--first-frame")
+            .arg(system)
+            .arg(path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{system} child failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let s = String::from_utf8(out.stdout).unwrap();
+        let line = s.lines().find(|l| l.starts_with("FF ")).unwrap();
+        let v: Vec<&str> = line.split_whitespace().collect();
+        ready.push(v[1].parse().unwrap());
+        total.push(v[2].parse().unwrap());
+        counts = (v[3].parse().unwrap(), v[4].parse().unwrap());
+    }
+    (median(ready), median(total), counts.0, counts.1)
+}
+
+// ---------------------------------------------------------------- main
+
+struct SceneResults {
+    build: String,
+    rays: Vec<String>,
+    agree: Vec<String>,
+    first: String,
+}
+
+fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
+    let (w, h, reps) = if quick { (320, 240, 1) } else { (640, 480, 5) };
+    let m = mesh::load(&data(file)).unwrap();
+    let p = Params { n: 6, depth: 3 };
+    let (bake_s, (bytes, report)) =
+        timed(reps, || bake::bake(&m, p, [0; 16], &mut |_| {}).unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let lsb = dir.path().join(format!("{name}.lsb"));
+    format::write_atomic(&lsb, &bytes).unwrap();
+    drop(bytes);
+    let open_ms = median(
+        (0..21)
+            .map(|_| {
+                let t = Instant::now();
+                let a = Asset::open(&lsb).unwrap();
+                std::hint::black_box(&a);
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    let asset = Asset::open(&lsb).unwrap();
+    let fr = Frame::of(&asset);
+    let input = PeerInput::new(&m, &asset);
+    drop(m);
+    let kept = input.kept.len();
+    assert_eq!(kept, report.kept_triangles);
+
+    let dev = EmbreeDevice::new();
+    let (embree_s, embree) = timed(reps, || Embree::build(&dev, &input));
+    let (obvhs_s, obvhs) = timed(reps, || Obvhs::build(&input));
+    let per_tri = |b: f64| b / kept as f64;
+    let build = format!(
+        "| {name} | {kept} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
+        per_tri(report.file_bytes as f64),
+        human_bytes(report.file_bytes),
+        per_tri(embree.bytes as f64),
+        per_tri(obvhs.bytes() as f64),
+    );
+
+    let ours = Tracer::new(asset.view(), Accel::LineSpace);
+    let cam = fr.camera_rays(w, h);
+    let (shadow, diffuse) = secondary_rays(&asset, &fr, &cam);
+    let nthreads = rayon::current_num_threads();
+    let mut rays = vec![];
+    let mut agree = vec![];
+    for (kind, rs) in [("camera", &cam), ("shadow", &shadow), ("diffuse", &diffuse)] {
+        // Agreement (untimed).
+        let oc: Vec<_> = rs
+            .par_iter()
+            .map(|r| ours.closest_hit(r).unwrap().map(|h| (h.prim, h.t)))
+            .collect();
+        let ec: Vec<_> = rs.par_iter().map(|r| embree.closest(r)).collect();
+        let bc: Vec<_> = rs.par_iter().map(|r| obvhs.closest(r)).collect();
+        let oa: Vec<bool> = rs.par_iter().map(|r| ours.any_hit(r).unwrap()).collect();
+        let ea: Vec<bool> = rs.par_iter().map(|r| embree.any(r)).collect();
+        let ba: Vec<bool> = rs.par_iter().map(|r| obvhs.any(r)).collect();
+        let hits = |v: &[Option<(u32, f32)>]| v.iter().filter(|h| h.is_some()).count();
+        let count = |v: &[bool]| v.iter().filter(|&&b| b).count();
+        let (et, ed) = compare_closest(&oc, &ec);
+        let (bt, bd) = compare_closest(&oc, &bc);
+        let diff = |a: &[bool], b: &[bool]| a.iter().zip(b).filter(|(x, y)| x != y).count();
+        agree.push(format!(
+            "| {name} | {kind} | closest | {} / {} / {} | {et} | **{ed}** | {bt} | **{bd}** |",
+            hits(&oc),
+            hits(&ec),
+            hits(&bc)
+        ));
+        agree.push(format!(
+            "| {name} | {kind} | any | {} / {} / {} | | **{}** | | **{}** |",
+            count(&oa),
+            count(&ea),
+            count(&ba),
+            diff(&oa, &ea),
+            diff(&oa, &ba)
+        ));
+        // Rates.
+        for any in [false, true] {
+            for threads in [false, true] {
+                let (a, e, b) = if any {
+                    (
+                        rate(rs, |r| ours.any_hit(r).unwrap(), threads, reps),
+                        rate(rs, |r| embree.any(r), threads, reps),
+                        rate(rs, |r| obvhs.any(r), threads, reps),
+                    )
+                } else {
+                    (
+                        rate(
+                            rs,
+                            |r| ours.closest_hit(r).unwrap().is_some(),
+                            threads,
+                            reps,
+                        ),
+                        rate(rs, |r| embree.closest(r).is_some(), threads, reps),
+                        rate(rs, |r| obvhs.closest(r).is_some(), threads, reps),
+                    )
+                };
+                rays.push(format!(
+                    "| {name} | {kind} ({}) | {} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} |",
+                    rs.len(),
+                    if any { "any" } else { "closest" },
+                    if threads { nthreads } else { 1 },
+                    a / e,
+                    a / b
+                ));
+            }
+        }
+    }
+    drop((embree, obvhs, dev));
+
+    // Time to first frame, each in a fresh process.
+    let raw = dir.path().join(format!("{name}.tris"));
+    input.write(&fr, &raw);
+    let ff_reps = if quick { 1 } else { 3 };
+    let o = first_frame("ours", &lsb, ff_reps);
+    let e = first_frame("embree", &raw, ff_reps);
+    let b = first_frame("obvhs", &raw, ff_reps);
+    let first = format!(
+        "| {name} | {:.1} + {:.1} = **{:.1}** | {:.1} + {:.1} = {:.1} | {:.1} + {:.1} = {:.1} | {} / {} / {} | {} / {} / {} |",
+        o.0,
+        o.1 - o.0,
+        o.1,
+        e.0,
+        e.1 - e.0,
+        e.1,
+        b.0,
+        b.1 - b.0,
+        b.1,
+        o.2,
+        e.2,
+        b.2,
+        o.3,
+        e.3,
+        b.3
+    );
+    SceneResults {
+        build,
+        rays,
+        agree,
+        first,
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--first-frame") {
+        first_frame_child(&args[i + 1], Path::new(&args[i + 2]));
+        return;
+    }
+    let quick = args.iter().any(|a| a == "--quick");
+    let scenes: &[(&str, &str)] = if quick {
+        &[("bunny", "stanford-bunny.obj")]
+    } else {
+        &[
+            ("bunny", "stanford-bunny.obj"),
+            ("dragon", "dragon_vrip.ply.gz"),
+            ("sponza", "sponza.obj"),
+        ]
+    };
+    let results: Vec<SceneResults> = scenes
+        .iter()
+        .map(|(name, file)| {
+            eprintln!("peers: {name}");
+            run_scene(name, file, quick)
+        })
+        .collect();
+    let threads = rayon::current_num_threads();
+    println!("## Build (ours: bake n=6, d=3; {threads} threads for every build)\n");
+    println!("| scene | triangles | ours bake (s) | ours file (B/tri) | ours open (ms, median of 21) | Embree build (s) | Embree (B/tri) | obvhs build (s) | obvhs (B/tri) |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &results {
+        println!("{}", r.build);
+    }
+    println!("\n## Rays (Mrays/s, best of runs)\n");
+    println!(
+        "| scene | rays | query | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &results {
+        for l in &r.rays {
+            println!("{l}");
+        }
+    }
+    println!("\n## Agreement with ours (same rays)\n");
+    println!("| scene | rays | query | hits ours / Embree / obvhs | Embree ties | Embree disagree | obvhs ties | obvhs disagree |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for r in &results {
+        for l in &r.agree {
+            println!("{l}");
+        }
+    }
+    println!(
+        "\n## Time to first frame from a fresh process (ms: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays, {threads} threads)\n"
+    );
+    println!("| scene | ours (open + frame) | Embree (device + build + frame) | obvhs (build + frame) | hits ours / Embree / obvhs | shadowed ours / Embree / obvhs |");
+    println!("|---|---|---|---|---|---|");
+    for r in &results {
+        println!("{}", r.first);
+    }
+}
