@@ -484,20 +484,54 @@ impl Obvhs {
 
 // ---------------------------------------------------------------- timing
 
-fn rate(rays: &[Ray], f: impl Fn(&Ray) -> bool + Sync, threads: bool, reps: usize) -> f64 {
-    let run = || -> Duration {
-        let t = Instant::now();
-        let hits = if threads {
-            rays.par_iter().filter(|r| f(r)).count()
-        } else {
-            rays.iter().filter(|r| f(r)).count()
-        };
-        std::hint::black_box(hits);
-        t.elapsed()
+/// One timed pass of `f` over the rays.
+fn pass(rays: &[Ray], f: &(impl Fn(&Ray) -> bool + Sync), threads: bool) -> Duration {
+    let t = Instant::now();
+    let hits = if threads {
+        rays.par_iter().filter(|r| f(r)).count()
+    } else {
+        rays.iter().filter(|r| f(r)).count()
     };
-    run(); // warm-up
-    let best = (0..reps).map(|_| run()).min().unwrap();
-    rays.len() as f64 / best.as_secs_f64() / 1e6
+    std::hint::black_box(hits);
+    t.elapsed()
+}
+
+/// Mrays/s of ours, Embree and obvhs: a warm-up pass each, then `reps`
+/// rounds of one pass each (interleaved, so that a burst of other load on
+/// the machine falls on all three alike), the best pass of each.
+fn rates(
+    rays: &[Ray],
+    fs: (
+        impl Fn(&Ray) -> bool + Sync,
+        impl Fn(&Ray) -> bool + Sync,
+        impl Fn(&Ray) -> bool + Sync,
+    ),
+    threads: bool,
+    reps: usize,
+) -> [f64; 3] {
+    pass(rays, &fs.0, threads);
+    pass(rays, &fs.1, threads);
+    pass(rays, &fs.2, threads);
+    let mut best = [Duration::MAX; 3];
+    for _ in 0..reps {
+        best[0] = best[0].min(pass(rays, &fs.0, threads));
+        best[1] = best[1].min(pass(rays, &fs.1, threads));
+        best[2] = best[2].min(pass(rays, &fs.2, threads));
+    }
+    best.map(|d| rays.len() as f64 / d.as_secs_f64() / 1e6)
+}
+
+/// `1234567` as `1,234,567`.
+fn th(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -603,31 +637,49 @@ fn first_frame_child(system: &str, path: &Path) {
     );
 }
 
-/// Runs the child `reps` times: medians of (ready ms, total ms), and the counts.
-fn first_frame(system: &str, path: &Path, reps: usize) -> (f64, f64, usize, usize) {
-    let mut ready = vec![];
-    let mut total = vec![];
-    let mut counts = (0, 0);
-    for _ in 0..reps {
-        let out = Command::new(std::env::current_exe().unwrap())
-            .arg("--first-frame")
-            .arg(system)
-            .arg(path)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{system} child failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let s = String::from_utf8(out.stdout).unwrap();
-        let line = s.lines().find(|l| l.starts_with("FF ")).unwrap();
-        let v: Vec<&str> = line.split_whitespace().collect();
-        ready.push(v[1].parse().unwrap());
-        total.push(v[2].parse().unwrap());
-        counts = (v[3].parse().unwrap(), v[4].parse().unwrap());
-    }
-    (median(ready), median(total), counts.0, counts.1)
+/// Runs the child once: (ready ms, total ms, hits, shadowed).
+fn first_frame(system: &str, path: &Path) -> (f64, f64, usize, usize) {
+    let out = Command::new(std::env::current_exe().unwrap())
+        .arg("--first-frame")
+        .arg(system)
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{system} child failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = String::from_utf8(out.stdout).unwrap();
+    let line = s.lines().find(|l| l.starts_with("FF ")).unwrap();
+    let v: Vec<&str> = line.split_whitespace().collect();
+    (
+        v[1].parse().unwrap(),
+        v[2].parse().unwrap(),
+        v[3].parse().unwrap(),
+        v[4].parse().unwrap(),
+    )
+}
+
+/// Medians over `reps` interleaved rounds of the three children.
+fn first_frames(lsb: &Path, raw: &Path, reps: usize) -> [(f64, f64, usize, usize); 3] {
+    let runs: Vec<_> = (0..reps)
+        .map(|_| {
+            [
+                first_frame("ours", lsb),
+                first_frame("embree", raw),
+                first_frame("obvhs", raw),
+            ]
+        })
+        .collect();
+    std::array::from_fn(|k| {
+        (
+            median(runs.iter().map(|r| r[k].0).collect()),
+            median(runs.iter().map(|r| r[k].1).collect()),
+            runs[0][k].2,
+            runs[0][k].3,
+        )
+    })
 }
 
 // ---------------------------------------------------------------- main
@@ -671,7 +723,8 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
     let (obvhs_s, obvhs) = timed(reps, || Obvhs::build(&input));
     let per_tri = |b: f64| b / kept as f64;
     let build = format!(
-        "| {name} | {kept} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
+        "| {name} | {} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
+        th(kept),
         per_tri(report.file_bytes as f64),
         human_bytes(report.file_bytes),
         per_tri(embree.bytes as f64),
@@ -695,8 +748,8 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
         let oa: Vec<bool> = rs.par_iter().map(|r| ours.any_hit(r).unwrap()).collect();
         let ea: Vec<bool> = rs.par_iter().map(|r| embree.any(r)).collect();
         let ba: Vec<bool> = rs.par_iter().map(|r| obvhs.any(r)).collect();
-        let hits = |v: &[Option<(u32, f32)>]| v.iter().filter(|h| h.is_some()).count();
-        let count = |v: &[bool]| v.iter().filter(|&&b| b).count();
+        let hits = |v: &[Option<(u32, f32)>]| th(v.iter().filter(|h| h.is_some()).count());
+        let count = |v: &[bool]| th(v.iter().filter(|&&b| b).count());
         let (et, ed) = compare_closest(&oc, &ec);
         let (bt, bd) = compare_closest(&oc, &bc);
         let diff = |a: &[bool], b: &[bool]| a.iter().zip(b).filter(|(x, y)| x != y).count();
@@ -717,27 +770,32 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
         // Rates.
         for any in [false, true] {
             for threads in [false, true] {
-                let (a, e, b) = if any {
-                    (
-                        rate(rs, |r| ours.any_hit(r).unwrap(), threads, reps),
-                        rate(rs, |r| embree.any(r), threads, reps),
-                        rate(rs, |r| obvhs.any(r), threads, reps),
+                let [a, e, b] = if any {
+                    rates(
+                        rs,
+                        (
+                            |r: &Ray| ours.any_hit(r).unwrap(),
+                            |r: &Ray| embree.any(r),
+                            |r: &Ray| obvhs.any(r),
+                        ),
+                        threads,
+                        reps,
                     )
                 } else {
-                    (
-                        rate(
-                            rs,
-                            |r| ours.closest_hit(r).unwrap().is_some(),
-                            threads,
-                            reps,
+                    rates(
+                        rs,
+                        (
+                            |r: &Ray| ours.closest_hit(r).unwrap().is_some(),
+                            |r: &Ray| embree.closest(r).is_some(),
+                            |r: &Ray| obvhs.closest(r).is_some(),
                         ),
-                        rate(rs, |r| embree.closest(r).is_some(), threads, reps),
-                        rate(rs, |r| obvhs.closest(r).is_some(), threads, reps),
+                        threads,
+                        reps,
                     )
                 };
                 rays.push(format!(
                     "| {name} | {kind} ({}) | {} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} |",
-                    rs.len(),
+                    th(rs.len()),
                     if any { "any" } else { "closest" },
                     if threads { nthreads } else { 1 },
                     a / e,
@@ -751,10 +809,8 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
     // Time to first frame, each in a fresh process.
     let raw = dir.path().join(format!("{name}.tris"));
     input.write(&fr, &raw);
-    let ff_reps = if quick { 1 } else { 3 };
-    let o = first_frame("ours", &lsb, ff_reps);
-    let e = first_frame("embree", &raw, ff_reps);
-    let b = first_frame("obvhs", &raw, ff_reps);
+    let ff_reps = if quick { 1 } else { 5 };
+    let [o, e, b] = first_frames(&lsb, &raw, ff_reps);
     let first = format!(
         "| {name} | {:.1} + {:.1} = **{:.1}** | {:.1} + {:.1} = {:.1} | {:.1} + {:.1} = {:.1} | {} / {} / {} | {} / {} / {} |",
         o.0,
@@ -766,12 +822,12 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
         b.0,
         b.1 - b.0,
         b.1,
-        o.2,
-        e.2,
-        b.2,
-        o.3,
-        e.3,
-        b.3
+        th(o.2),
+        th(e.2),
+        th(b.2),
+        th(o.3),
+        th(e.3),
+        th(b.3)
     );
     SceneResults {
         build,
@@ -811,7 +867,7 @@ fn main() {
     for r in &results {
         println!("{}", r.build);
     }
-    println!("\n## Rays (Mrays/s, best of runs)\n");
+    println!("\n## Rays (Mrays/s, best pass of interleaved rounds)\n");
     println!(
         "| scene | rays | query | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs |"
     );
