@@ -345,6 +345,10 @@ fn bad_scene_files_fail_clearly() {
         ),
         ("Scene(camera: (eye: (0, 0, 1), target: (0, 0, 0)), meshes: {}, instances: [(mesh: \"x\")])".into(), "no mesh named \"x\""),
         (scene(cam, &ok_mesh, "rotation: AxisAngle(axis: (0, 1, 0), degrees: 9, deg: 2)"), "Unexpected field named `deg`"),
+        (
+            format!("Scene(camera: ({cam}), meshes: {{ \"m\": ({ok_mesh}), \"m\": ({ok_mesh}) }}, instances: [])"),
+            "\"m\" is defined twice",
+        ),
     ];
     for (text, want) in cases {
         let p = dir.path().join("bad.ron");

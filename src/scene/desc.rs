@@ -27,10 +27,40 @@ pub struct SceneDesc {
     pub frames: u32,
     #[serde(default)]
     pub lights: Vec<LightDesc>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "unique_keys")]
     pub materials: BTreeMap<String, MaterialDesc>,
+    #[serde(deserialize_with = "unique_keys")]
     pub meshes: BTreeMap<String, MeshDesc>,
     pub instances: Vec<InstanceDesc>,
+}
+
+/// A map whose repeated keys are an error, not a silent overwrite.
+fn unique_keys<'de, D, V>(d: D) -> Result<BTreeMap<String, V>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    V: Deserialize<'de>,
+{
+    struct Unique<V>(std::marker::PhantomData<V>);
+    impl<'de, V: Deserialize<'de>> serde::de::Visitor<'de> for Unique<V> {
+        type Value = BTreeMap<String, V>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a map from names")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(
+            self,
+            mut m: A,
+        ) -> Result<Self::Value, A::Error> {
+            let mut out = BTreeMap::new();
+            while let Some((k, v)) = m.next_entry::<String, V>()? {
+                if out.contains_key(&k) {
+                    return Err(serde::de::Error::custom(format!("{k:?} is defined twice")));
+                }
+                out.insert(k, v);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_map(Unique(std::marker::PhantomData))
 }
 
 fn default_output() -> PathBuf {
