@@ -3,6 +3,8 @@
 //! `cargo bench --bench lsbench` (all), `-- --quick` (bunny only, fewer settings).
 //! Every ratio compares numbers measured in this run on this machine.
 
+mod common;
+
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -25,28 +27,10 @@ fn data(name: &str) -> PathBuf {
     p
 }
 
-/// Camera rays over a `w × h` image looking at the asset from the front
-/// (−z view, 40° vertical field of view, the bounds' sphere a little taller
-/// than the frame).
+/// Camera rays over a `w × h` image looking at the asset from the front.
 fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
     let hd = a.header;
-    let lo = Vec3::from(hd.bounds_min);
-    let hi = Vec3::from(hd.bounds_max);
-    let c = (lo + hi) * 0.5;
-    let r = (hi - lo).length() * 0.5;
-    let fov = 40f32.to_radians();
-    let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 0.8);
-    let th = (fov * 0.5).tan();
-    let aspect = w as f32 / h as f32;
-    let mut out = Vec::with_capacity((w * h) as usize);
-    for y in 0..h {
-        for x in 0..w {
-            let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-            let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-            out.push(Ray::new(eye, Vec3::new(sx, sy, -1.0).normalize()));
-        }
-    }
-    out
+    common::camera_rays(Vec3::from(hd.bounds_min), Vec3::from(hd.bounds_max), w, h)
 }
 
 /// Shadow rays from the camera rays' hit points towards a point light above,
@@ -57,7 +41,7 @@ fn shadow_rays(a: &Asset, cam: &[Ray]) -> Vec<Ray> {
     let hd = a.header;
     let lo = Vec3::from(hd.bounds_min);
     let hi = Vec3::from(hd.bounds_max);
-    let light = (lo + hi) * 0.5 + Vec3::new(-1.0, 2.0, -0.5) * (hi - lo).length();
+    let light = common::light(lo, hi);
     let eps = hd.root_size * 1e-4;
     cam.iter()
         .filter_map(|r| {

@@ -13,6 +13,8 @@
 //! Embree is driven through the `embree` crate's `sys` bindings: its safe
 //! `Device` hides the handle a memory monitor needs.
 
+mod common;
+
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -65,27 +67,12 @@ impl Frame {
 
     /// The point light of `lsbench`: above, left and behind the mesh.
     fn light(&self) -> Vec3 {
-        (self.lo + self.hi) * 0.5 + Vec3::new(-1.0, 2.0, -0.5) * (self.hi - self.lo).length()
+        common::light(self.lo, self.hi)
     }
 
-    /// Camera rays of `lsbench`: `w × h` from the front (−z view, 40° vertical
-    /// field of view, the bounds' sphere a little taller than the frame).
+    /// Camera rays of `lsbench`.
     fn camera_rays(&self, w: u32, h: u32) -> Vec<Ray> {
-        let c = (self.lo + self.hi) * 0.5;
-        let r = (self.hi - self.lo).length() * 0.5;
-        let fov = 40f32.to_radians();
-        let eye = c + Vec3::new(0.0, 0.0, r / (fov * 0.5).tan() * 0.8);
-        let th = (fov * 0.5).tan();
-        let aspect = w as f32 / h as f32;
-        let mut out = Vec::with_capacity((w * h) as usize);
-        for y in 0..h {
-            for x in 0..w {
-                let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-                let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-                out.push(Ray::new(eye, Vec3::new(sx, sy, -1.0).normalize()));
-            }
-        }
-        out
+        common::camera_rays(self.lo, self.hi, w, h)
     }
 
     /// The shadow ray of `lsbench` from the hit at `t` on `r`: a segment
