@@ -43,7 +43,7 @@ enum Command {
     /// they are in world coordinates and each answer is `t instance prim u v`.
     /// `miss` when nothing is hit; `hit` or `miss` with --any-hit.
     Rays {
-        /// A baked asset (.lsb) or a scene (.ron).
+        /// A baked asset (.lsb) or a scene (.ron, .gltf, .glb).
         target: PathBuf,
         /// Report whether anything is hit, not the closest hit.
         #[arg(long)]
@@ -61,7 +61,8 @@ enum Command {
 
 #[derive(Args)]
 struct RenderArgs {
-    /// The scene to render (.ron; see format-spec/scene-ron.md).
+    /// The scene to render: a .ron file (format-spec/scene-ron.md), or a glTF/GLB
+    /// file whose nodes become instances.
     scene: Option<PathBuf>,
     /// Image path (.png or .exr); default: the scene's `output`. With several
     /// frames, a frame number is inserted before the extension.
@@ -80,9 +81,10 @@ struct RenderArgs {
     /// Frames to render (default: the scene's `frames`).
     #[arg(long)]
     frames: Option<u32>,
-    /// Override the camera's resolution.
+    /// Override the camera's image width.
     #[arg(long)]
     width: Option<u32>,
+    /// Override the camera's image height.
     #[arg(long)]
     height: Option<u32>,
     /// Worker threads (default: all cores).
@@ -488,7 +490,10 @@ impl SceneArgs {
 }
 
 fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneArgs) -> Result<()> {
-    let is_scene = target.extension().is_some_and(|e| e == "ron");
+    let is_scene = target
+        .extension()
+        .map(|e| e.to_ascii_lowercase())
+        .is_some_and(|e| e == "ron" || e == "gltf" || e == "glb");
     let stdin = std::io::stdin().lock();
     let mut out = BufWriter::new(std::io::stdout().lock());
     if is_scene {
