@@ -52,27 +52,50 @@ fn data(name: &str) -> PathBuf {
 struct Frame {
     lo: Vec3,
     hi: Vec3,
+    /// View from inside (Sponza: the camera and light of `scenes/sponza.ron`,
+    /// as fractions of the bounds), else `lsbench`'s view from outside.
+    interior: bool,
     /// Offset of secondary rays' origins along the ray (`root_size · 1e-4`).
     eps: f32,
 }
 
 impl Frame {
-    fn of(a: &Asset) -> Frame {
+    fn of(a: &Asset, name: &str) -> Frame {
         Frame {
             lo: Vec3::from(a.header.bounds_min),
             hi: Vec3::from(a.header.bounds_max),
+            interior: name == "sponza",
             eps: a.header.root_size * 1e-4,
         }
     }
 
-    /// The point light of `lsbench`: above, left and behind the mesh.
+    /// The point light of `lsbench` (above, left and behind the mesh), or
+    /// one inside.
     fn light(&self) -> Vec3 {
+        if self.interior {
+            return self.lo + (self.hi - self.lo) * Vec3::new(0.5, 0.36, 0.5);
+        }
         common::light(self.lo, self.hi)
     }
 
-    /// Camera rays of `lsbench`.
+    /// Camera rays of `lsbench`, or from head height inside looking along +x
+    /// (60° vertical field of view).
     fn camera_rays(&self, w: u32, h: u32) -> Vec<Ray> {
-        common::camera_rays(self.lo, self.hi, w, h)
+        if !self.interior {
+            return common::camera_rays(self.lo, self.hi, w, h);
+        }
+        let eye = self.lo + (self.hi - self.lo) * Vec3::new(0.126, 0.158, 0.5);
+        let th = 30f32.to_radians().tan();
+        let aspect = w as f32 / h as f32;
+        let mut out = Vec::with_capacity((w * h) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
+                let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
+                out.push(Ray::new(eye, Vec3::new(1.0, sy, sx).normalize()));
+            }
+        }
+        out
     }
 
     /// The shadow ray of `lsbench` from the hit at `t` on `r`: a segment
@@ -228,6 +251,7 @@ impl PeerInput {
             lo: Vec3::new(f32_at(0), f32_at(1), f32_at(2)),
             hi: Vec3::new(f32_at(3), f32_at(4), f32_at(5)),
             eps: f32_at(6),
+            interior: name_of(path) == "sponza",
         };
         let nv = u64::from_le_bytes(b[28..36].try_into().unwrap()) as usize;
         let nt = u64::from_le_bytes(b[36..44].try_into().unwrap()) as usize;
@@ -582,6 +606,12 @@ fn frame(
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
+/// The scene name a bench file is named after (`NAME.lsb`, `NAME.tris`).
+fn name_of(path: &Path) -> String {
+    path.file_stem()
+        .map_or(String::new(), |s| s.to_string_lossy().into_owned())
+}
+
 /// The child process: prints `FF <open or build ms> <total ms> <hits> <shadowed>`.
 fn first_frame_child(system: &str, path: &Path) {
     let (start, ready, counts);
@@ -592,7 +622,7 @@ fn first_frame_child(system: &str, path: &Path) {
             let t = Tracer::new(a.view(), Accel::LineSpace);
             ready = start.elapsed();
             counts = frame(
-                &Frame::of(&a),
+                &Frame::of(&a, &name_of(path)),
                 |r| t.closest_hit(r).unwrap().map(|h| h.t),
                 |r| t.any_hit(r).unwrap(),
             );
@@ -699,7 +729,7 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
             .collect(),
     );
     let asset = Asset::open(&lsb).unwrap();
-    let fr = Frame::of(&asset);
+    let fr = Frame::of(&asset, name);
     let input = PeerInput::new(&m, &asset);
     drop(m);
     let kept = input.kept.len();
