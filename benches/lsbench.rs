@@ -5,7 +5,6 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use glam::Vec3;
@@ -15,17 +14,7 @@ use linespace::mesh;
 use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
 
-fn data(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(name);
-    assert!(
-        p.exists(),
-        "{} is missing (the benchmarks need ../shared/data)",
-        p.display()
-    );
-    p
-}
+use common::data;
 
 /// Camera rays over a `w × h` image looking at the asset from the front.
 fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {

@@ -16,7 +16,7 @@
 mod common;
 
 use std::ffi::c_void;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, Instant};
@@ -35,17 +35,7 @@ use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 use rayon::prelude::*;
 
-fn data(name: &str) -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(name);
-    assert!(
-        p.exists(),
-        "{} is missing (the benchmarks need ../shared/data)",
-        p.display()
-    );
-    p
-}
+use common::data;
 
 /// What framing and secondary rays need of a scene.
 #[derive(Clone, Copy)]
@@ -85,17 +75,7 @@ impl Frame {
             return common::camera_rays(self.lo, self.hi, w, h);
         }
         let eye = self.lo + (self.hi - self.lo) * Vec3::new(0.126, 0.158, 0.5);
-        let th = 30f32.to_radians().tan();
-        let aspect = w as f32 / h as f32;
-        let mut out = Vec::with_capacity((w * h) as usize);
-        for y in 0..h {
-            for x in 0..w {
-                let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-                let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-                out.push(Ray::new(eye, Vec3::new(1.0, sy, sx).normalize()));
-            }
-        }
-        out
+        common::pinhole_rays(eye, Vec3::X, Vec3::Z, Vec3::Y, 60.0, w, h)
     }
 
     /// The shadow ray of `lsbench` from the hit at `t` on `r`: a segment

@@ -51,6 +51,16 @@ impl Ray {
         }
     }
 
+    /// The ray over `[tmin, tmax]`.
+    pub fn segment(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
+        Ray {
+            origin,
+            dir,
+            tmin,
+            tmax,
+        }
+    }
+
     /// Rejects rays no query can answer: a bad interval, a non-finite origin
     /// or direction, a zero direction.
     pub fn check(&self) -> Result<(), RayError> {

@@ -284,12 +284,7 @@ impl<'a> World<'a> {
         tmax: f32,
     ) -> Option<LocalRay> {
         let p = &self.placed[i];
-        let ray = Ray {
-            origin: p.point(origin),
-            dir: p.vector(dir),
-            tmin,
-            tmax,
-        };
+        let ray = Ray::segment(p.point(origin), p.vector(dir), tmin, tmax);
         if ray.origin.is_finite() && ray.dir.is_finite() && ray.dir != Vec3::ZERO {
             return Some(LocalRay {
                 ray,
@@ -363,12 +358,12 @@ impl<'a> World<'a> {
             Some(s) => tracer.with_solid(&s[0]),
             None => tracer,
         };
-        let ray = Ray {
-            origin: (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
+        let ray = Ray::segment(
+            (origin.as_dvec3() - DVec3::from(v.header.frame_offset)).as_vec3(),
             dir,
             tmin,
             tmax,
-        };
+        );
         (g, tracer, ray)
     }
 
@@ -385,13 +380,7 @@ impl<'a> World<'a> {
         tmax: f32,
     ) -> Result<Option<SceneHit>, RayError> {
         // Validates the ray once, for every mode.
-        Ray {
-            origin,
-            dir,
-            tmin,
-            tmax,
-        }
-        .check()?;
+        Ray::segment(origin, dir, tmin, tmax).check()?;
         match self.mode {
             Mode::Global => {
                 let (g, tracer, ray) = self.global_query(origin, dir, tmin, tmax);
@@ -449,13 +438,7 @@ impl<'a> World<'a> {
         tmax: f32,
         shadow: Shadow,
     ) -> Result<bool, RayError> {
-        Ray {
-            origin,
-            dir,
-            tmin,
-            tmax,
-        }
-        .check()?;
+        Ray::segment(origin, dir, tmin, tmax).check()?;
         match self.mode {
             Mode::Global => {
                 let (_, tracer, ray) = self.global_query(origin, dir, tmin, tmax);
