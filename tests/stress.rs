@@ -272,6 +272,37 @@ enum Verdict {
 /// is in units of the ray's direction, so these divide by its length).
 /// `closed`: the mesh is closed and outward-facing, so winding numbers
 /// decide touching contacts (on open meshes no hit may be passed).
+/// Counts a verdict of [`judge`] as a tie, a touch or a mismatch; a mismatch
+/// is also a failure, described by `what`.
+fn tally(
+    v: Verdict,
+    [ties, touches, mismatches]: [&Count; 3],
+    what: impl FnOnce() -> String,
+    failures: &mut Vec<String>,
+) {
+    match v {
+        Verdict::Same => {}
+        Verdict::Tie => ties.add(1),
+        Verdict::Touch => touches.add(1),
+        Verdict::Mismatch(m) => {
+            mismatches.add(1);
+            failures.push(format!("{}: {m}", what()));
+        }
+    }
+}
+
+/// Fails the case if anything failed, showing the first five.
+fn no_failures(failures: &[String]) -> Result<(), TestCaseError> {
+    if failures.is_empty() {
+        return Ok(());
+    }
+    Err(TestCaseError::fail(format!(
+        "{} failures, first: {}",
+        failures.len(),
+        failures[..failures.len().min(5)].join("\n")
+    )))
+}
+
 fn judge(tris: &[[f32; 9]], r: &Ray, got: Option<Hit>, scale: f64, closed: bool) -> Verdict {
     let all = hits64(tris, r);
     let want = all
@@ -658,23 +689,14 @@ fn inside_rays(name: &str, shapes: Vec<Shape>, cases: u32, seed: u64) {
                     "{kind}: {r:?}: linespace {a:?} tree {t:?} f32 brute force {want:?}"
                 ));
             }
-            match judge(v.triangles, &r, a, scale, closed) {
-                Verdict::Same => {}
-                Verdict::Tie => ties.add(1),
-                Verdict::Touch => touches.add(1),
-                Verdict::Mismatch(m) => {
-                    mismatches.add(1);
-                    failures.push(format!("{kind}: {r:?}: {m}"));
-                }
-            }
+            tally(
+                judge(v.triangles, &r, a, scale, closed),
+                [&ties, &touches, &mismatches],
+                || format!("{kind}: {r:?}"),
+                &mut failures,
+            );
         }
-        prop_assert!(
-            failures.is_empty(),
-            "{} failures, first: {}",
-            failures.len(),
-            failures[..failures.len().min(5)].join("\n")
-        );
-        Ok(())
+        no_failures(&failures)
     });
     eprintln!(
         "{name}: {} cases, {} rays from inside, {} leaks, {} mismatches vs f64, {} ties, \
@@ -848,23 +870,14 @@ fn boundary_plane_and_axis_rays_match_brute_force_and_f64() {
             if degenerate {
                 continue;
             }
-            match judge(v.triangles, &r, a, scale, closed) {
-                Verdict::Same => {}
-                Verdict::Tie => ties.add(1),
-                Verdict::Touch => touches.add(1),
-                Verdict::Mismatch(m) => {
-                    mismatches.add(1);
-                    failures.push(format!("{kind}: {r:?}: {m}"));
-                }
-            }
+            tally(
+                judge(v.triangles, &r, a, scale, closed),
+                [&ties, &touches, &mismatches],
+                || format!("{kind}: {r:?}"),
+                &mut failures,
+            );
         }
-        prop_assert!(
-            failures.is_empty(),
-            "{} failures, first: {}",
-            failures.len(),
-            failures[..failures.len().min(5)].join("\n")
-        );
-        Ok(())
+        no_failures(&failures)
     });
     eprintln!(
         "boundary rays: {} rays, {} differences from f32 brute force, {} mismatches vs f64, \
