@@ -31,7 +31,8 @@ use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 
 /// World-space axis-aligned box.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct Aabb {
     pub min: Vec3,
     pub max: Vec3,
@@ -39,7 +40,7 @@ pub struct Aabb {
 
 /// Relative slack on entry ≤ exit comparisons: `1 + 2^-21` bounds the error
 /// of three roundings (reciprocal, difference, product) plus its own.
-const WIDEN: f32 = 1.0 + 4.0 * f32::EPSILON;
+pub(crate) const WIDEN: f32 = 1.0 + 4.0 * f32::EPSILON;
 
 impl Aabb {
     /// The identity of [`Aabb::union`]; never hit, area 0.
@@ -148,7 +149,7 @@ impl TlasNode {
 }
 
 /// Traversal stack size; the builder bounds the tree depth to it.
-const STACK: usize = 64;
+pub(crate) const STACK: usize = 64;
 /// SAH bins per axis.
 const BINS: usize = 16;
 

@@ -30,7 +30,7 @@ use crate::solid::SolidShafts;
 pub const LOOKUP_ERROR: f32 = 1.0 / 262_144.0;
 
 /// Relative slack on `t` comparisons that prune cells or stop the walk.
-const T_SLACK: f32 = 1.0 / 262_144.0;
+pub(crate) const T_SLACK: f32 = 1.0 / 262_144.0;
 
 /// A ray in an asset's local frame. `tmin >= 0`, `tmax >= tmin` (may be ∞).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -655,4 +655,4 @@ fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Ve
 }
 
 /// Smallest direction component used for stepping (relative to the largest, 1..2).
-const TINY: f32 = 7.888_609e-31; // 2^-100
+pub(crate) const TINY: f32 = 7.888_609e-31; // 2^-100

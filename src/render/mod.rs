@@ -30,15 +30,17 @@ pub struct Frame {
     pub shadow_rays: u64,
 }
 
-/// Camera ray directions (not normalised).
+/// Camera ray directions (not normalised). The GPU backend makes the same
+/// rays from these fields with the same operations: multiplications only,
+/// which every Vulkan device rounds as the CPU does.
 #[derive(Debug, Clone, Copy)]
 pub struct Pinhole {
-    eye: Vec3,
-    forward: Vec3,
-    right: Vec3,
-    up: Vec3,
-    width: u32,
-    height: u32,
+    pub(crate) eye: Vec3,
+    pub(crate) forward: Vec3,
+    pub(crate) right: Vec3,
+    pub(crate) up: Vec3,
+    /// `2 / width` and `2 / height`.
+    pub(crate) pixel: [f32; 2],
 }
 
 impl Pinhole {
@@ -53,15 +55,14 @@ impl Pinhole {
             forward,
             right: right * tan * aspect,
             up: up * tan,
-            width: c.width,
-            height: c.height,
+            pixel: [2.0 / c.width as f32, 2.0 / c.height as f32],
         }
     }
 
     /// The ray through the centre of pixel `(x, y)`.
     pub fn ray(&self, x: u32, y: u32) -> (Vec3, Vec3) {
-        let sx = 2.0 * (x as f32 + 0.5) / self.width as f32 - 1.0;
-        let sy = 1.0 - 2.0 * (y as f32 + 0.5) / self.height as f32;
+        let sx = (x as f32 + 0.5) * self.pixel[0] - 1.0;
+        let sy = 1.0 - (y as f32 + 0.5) * self.pixel[1];
         (self.eye, self.forward + self.right * sx + self.up * sy)
     }
 }
@@ -84,7 +85,7 @@ impl Surface {
 }
 
 /// Relative error per rounding step allowed for in [`World::surface`]: 16 ulps.
-const ROUNDING: f32 = 16.0 * f32::EPSILON;
+pub(crate) const ROUNDING: f32 = 16.0 * f32::EPSILON;
 
 impl World<'_> {
     /// The point, facing normal and error bound of `hit` on a ray along `dir`.

@@ -43,8 +43,9 @@ pub struct SceneHit {
 
 /// An instance placed at one frame: what each ray needs, kept small (72
 /// bytes) because scenes hold thousands; the forward transform for shading is
-/// recomputed per hit from the instance.
-#[derive(Debug, Clone, Copy)]
+/// recomputed per hit from the instance. The GPU backend uploads it as is.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Placed {
     /// World → asset frame, rows of a 3×4 matrix.
     pub to_local: [[f32; 4]; 3],
