@@ -12,6 +12,7 @@
 pub mod bake;
 pub mod format;
 pub mod geom;
+pub mod gpu;
 pub mod image_error;
 pub mod linespace;
 pub mod mesh;

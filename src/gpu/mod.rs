@@ -1,0 +1,2 @@
+//! GPU backend.
+pub mod vk;

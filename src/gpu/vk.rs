@@ -1,0 +1,1121 @@
+//! A small headless Vulkan compute context.
+//!
+//! Shaders reach every buffer through its device address
+//! (`GL_EXT_buffer_reference`) and take one push-constant block, so there are
+//! no descriptor sets: a kernel's pipeline layout is a single push-constant
+//! range. Each transfer or run is one command buffer, submitted and waited for
+//! with a timeout, so a stuck GPU is an error rather than a hang.
+//!
+//! Caller bugs (a write past a buffer's end, push constants of the wrong size,
+//! a buffer or kernel of another context) panic, as slice indexing does;
+//! everything Vulkan reports is a [`GpuError`].
+
+use std::cell::{Cell, RefCell};
+use std::ffi::{c_void, CStr};
+use std::rc::Rc;
+use std::sync::Mutex;
+
+use ash::vk;
+
+/// How to set up a [`Context`].
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Enables the Khronos validation layer; its warnings and errors are
+    /// collected for [`Context::take_messages`].
+    pub validation: bool,
+}
+
+/// Why a GPU operation failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GpuError {
+    #[error(
+        "could not load the Vulkan loader (libvulkan): {0}; install a Vulkan driver \
+         (e.g. Debian: mesa-vulkan-drivers)"
+    )]
+    NoLoader(String),
+    #[error("no usable Vulkan device: {0}")]
+    NoDevice(String),
+    #[error(
+        "validation was asked for but VK_LAYER_KHRONOS_validation is not installed \
+         (Debian: vulkan-validationlayers)"
+    )]
+    NoValidationLayer,
+    #[error("{what}: {code}")]
+    Vk {
+        what: &'static str,
+        code: vk::Result,
+    },
+    #[error("the GPU device was lost")]
+    DeviceLost,
+    #[error("the GPU did not finish within {seconds} s")]
+    Timeout { seconds: f64 },
+    #[error("{what}: {bytes} bytes is beyond the device limit of {limit} bytes")]
+    TooLarge {
+        what: String,
+        bytes: u64,
+        limit: u64,
+    },
+}
+
+/// Maps a failed Vulkan call to an error saying what was being done.
+fn vk_err(what: &'static str) -> impl Fn(vk::Result) -> GpuError {
+    move |code| match code {
+        vk::Result::ERROR_DEVICE_LOST => GpuError::DeviceLost,
+        code => GpuError::Vk { what, code },
+    }
+}
+
+/// SPIR-V words from the bytes of a `.spv` file, whatever their alignment.
+///
+/// # Panics
+/// If the length is not a whole number of 32-bit words.
+pub fn spirv_words(bytes: &[u8]) -> Vec<u32> {
+    assert_eq!(
+        bytes.len() % 4,
+        0,
+        "SPIR-V is a whole number of 32-bit words"
+    );
+    bytes
+        .chunks_exact(4)
+        .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
+        .collect()
+}
+
+/// One dispatch of a kernel: its push-constant bytes and workgroup counts.
+#[derive(Debug, Clone)]
+pub struct Dispatch {
+    pub push: Vec<u8>,
+    pub groups: [u32; 3],
+}
+
+/// The Vulkan instance, with the validation messenger when there is one.
+struct Instance {
+    /// Keeps libvulkan loaded for as long as any handle lives.
+    _entry: ash::Entry,
+    instance: ash::Instance,
+    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    /// The messenger's user data: boxed so its address never moves.
+    messages: Box<Mutex<Vec<String>>>,
+}
+
+impl Drop for Instance {
+    fn drop(&mut self) {
+        // SAFETY: the device is gone (Shared drops it first); the messenger
+        // goes before the instance it belongs to, and `messages` outlives both.
+        unsafe {
+            if let Some((loader, messenger)) = &self.debug {
+                loader.destroy_debug_utils_messenger(*messenger, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
+
+/// A handle that must wait for the GPU before it is destroyed.
+enum Dead {
+    Buffer(vk::Buffer, vk::DeviceMemory, u64),
+    Kernel(vk::Pipeline, vk::PipelineLayout),
+}
+
+/// What buffers and kernels need to free themselves, shared by reference
+/// count so they may outlive their [`Context`].
+struct Shared {
+    device: ash::Device,
+    /// Device memory held by live buffers.
+    allocated: Cell<u64>,
+    /// A submission timed out and may still use anything: handles dropped
+    /// meanwhile wait in `graveyard` until it finishes.
+    stalled: Cell<bool>,
+    graveyard: RefCell<Vec<Dead>>,
+    instance: Instance,
+}
+
+impl Shared {
+    /// Frees `dead` now, or once the stalled submission has finished.
+    fn release(&self, dead: Dead) {
+        if self.stalled.get() {
+            self.graveyard.borrow_mut().push(dead);
+        } else {
+            self.destroy(dead);
+        }
+    }
+
+    /// Frees what waited for a stalled submission, now finished.
+    fn unstall(&self) {
+        self.stalled.set(false);
+        for dead in self.graveyard.take() {
+            self.destroy(dead);
+        }
+    }
+
+    fn destroy(&self, dead: Dead) {
+        let d = &self.device;
+        match dead {
+            // SAFETY: no pending submission uses the handles (the context
+            // is not stalled), and each is destroyed exactly once.
+            Dead::Buffer(buffer, memory, held) => unsafe {
+                d.destroy_buffer(buffer, None);
+                d.free_memory(memory, None);
+                self.allocated.set(self.allocated.get() - held);
+            },
+            // SAFETY: as above.
+            Dead::Kernel(pipeline, layout) => unsafe {
+                d.destroy_pipeline(pipeline, None);
+                d.destroy_pipeline_layout(layout, None);
+            },
+        }
+    }
+}
+
+impl Drop for Shared {
+    fn drop(&mut self) {
+        // SAFETY: every buffer, kernel and the context are gone; waiting
+        // for idle (its error changes nothing here) makes the buried handles
+        // and the device free to destroy.
+        unsafe {
+            let _ = self.device.device_wait_idle();
+        }
+        self.unstall();
+        // SAFETY: all child objects of the device have been destroyed.
+        unsafe { self.device.destroy_device(None) };
+    }
+}
+
+/// A device-local storage buffer with a device address.
+pub struct Buffer {
+    shared: Rc<Shared>,
+    buffer: vk::Buffer,
+    memory: vk::DeviceMemory,
+    /// Bytes of device memory behind it (at least `size`).
+    held: u64,
+    size: u64,
+    address: u64,
+}
+
+impl Buffer {
+    /// Its device address, for shaders' `buffer_reference`s.
+    pub fn address(&self) -> u64 {
+        self.address
+    }
+
+    /// Its size in bytes, as asked for.
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+}
+
+impl Drop for Buffer {
+    fn drop(&mut self) {
+        self.shared
+            .release(Dead::Buffer(self.buffer, self.memory, self.held));
+    }
+}
+
+/// A compute pipeline for one shader, with its push-constant size.
+pub struct Kernel {
+    shared: Rc<Shared>,
+    pipeline: vk::Pipeline,
+    layout: vk::PipelineLayout,
+    push_bytes: u32,
+}
+
+impl Drop for Kernel {
+    fn drop(&mut self) {
+        self.shared
+            .release(Dead::Kernel(self.pipeline, self.layout));
+    }
+}
+
+/// Staging buffers move at most this much per submission, so large buffers
+/// need no equally large host-visible allocation.
+const STAGING_CHUNK: u64 = 64 << 20;
+
+const DEFAULT_TIMEOUT_S: f64 = 120.0;
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// A Vulkan device with one compute queue, ready to move buffers and run
+/// kernels.
+pub struct Context {
+    shared: Rc<Shared>,
+    queue: vk::Queue,
+    pool: vk::CommandPool,
+    cmd: vk::CommandBuffer,
+    fence: vk::Fence,
+    /// Two timestamps around each run.
+    queries: vk::QueryPool,
+    /// The last submission has not been waited for successfully yet.
+    pending: Cell<bool>,
+    timeout: f64,
+    name: String,
+    kind: &'static str,
+    memory: vk::PhysicalDeviceMemoryProperties,
+    max_groups: [u32; 3],
+    max_bytes: u64,
+    max_push: u32,
+    timestamp_ns: f64,
+    timestamp_mask: u64,
+}
+
+/// What device selection learns about one physical device.
+struct Candidate {
+    device: vk::PhysicalDevice,
+    name: String,
+    kind: vk::PhysicalDeviceType,
+    queue_family: Option<(u32, u32)>,
+    missing: Vec<String>,
+}
+
+fn kind_name(kind: vk::PhysicalDeviceType) -> &'static str {
+    match kind {
+        vk::PhysicalDeviceType::DISCRETE_GPU => "discrete",
+        vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated",
+        vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual",
+        vk::PhysicalDeviceType::CPU => "cpu",
+        _ => "other",
+    }
+}
+
+/// Lower is preferred: real GPUs before emulated ones.
+fn kind_rank(kind: vk::PhysicalDeviceType) -> u32 {
+    match kind {
+        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+        vk::PhysicalDeviceType::CPU => 3,
+        _ => 4,
+    }
+}
+
+/// Collects validation warnings and errors into the context's message list.
+unsafe extern "system" fn on_message(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    // SAFETY: `user` is the boxed Mutex in `Instance`, alive until after the
+    // messenger is destroyed; `data` is valid for this call.
+    let (messages, text) = unsafe {
+        let text = data
+            .as_ref()
+            .and_then(|d| d.message_as_c_str())
+            .map_or_else(String::new, |m| m.to_string_lossy().into_owned());
+        (&*(user as *const Mutex<Vec<String>>), text)
+    };
+    let mut list = messages.lock().unwrap_or_else(|e| e.into_inner());
+    list.push(format!("{severity:?} {types:?}: {text}"));
+    vk::FALSE
+}
+
+impl Context {
+    /// Loads Vulkan, picks the best device with Vulkan 1.2, buffer device
+    /// addresses, 64-bit floats and integers and timestamps (or the one whose
+    /// name contains `LINESPACE_VK_DEVICE`), and opens it.
+    pub fn new(opts: &Options) -> Result<Context, GpuError> {
+        let instance = Self::instance(opts)?;
+        let candidate = Self::choose(&instance.instance)?;
+        let (family, timestamp_bits) = candidate
+            .queue_family
+            .ok_or_else(|| GpuError::NoDevice(format!("{}: no compute queue", candidate.name)))?;
+        let inst = &instance.instance;
+        let pd = candidate.device;
+
+        // SAFETY: plain queries of a valid physical device.
+        let (props, memory, extensions) = unsafe {
+            (
+                inst.get_physical_device_properties(pd),
+                inst.get_physical_device_memory_properties(pd),
+                inst.enumerate_device_extension_properties(pd),
+            )
+        };
+        let extensions = extensions.map_err(vk_err("listing device extensions"))?;
+        // maxBufferSize is a Vulkan 1.3 property, but a 1.2 instance may only
+        // ask for it through VK_KHR_maintenance4.
+        let has_maintenance4 = extensions
+            .iter()
+            .any(|e| e.extension_name_as_c_str() == Ok(vk::KHR_MAINTENANCE4_NAME));
+        let mut p11 = vk::PhysicalDeviceVulkan11Properties::default();
+        let mut p4 = vk::PhysicalDeviceMaintenance4Properties::default();
+        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut p11);
+        if has_maintenance4 {
+            props2 = props2.push_next(&mut p4);
+        }
+        // SAFETY: the chain holds a Vulkan 1.1 structure and, where the
+        // device supports its extension, a maintenance4 one.
+        unsafe { inst.get_physical_device_properties2(pd, &mut props2) };
+        let max_bytes = if has_maintenance4 {
+            p11.max_memory_allocation_size.min(p4.max_buffer_size)
+        } else {
+            p11.max_memory_allocation_size
+        };
+
+        let priorities = [1.0];
+        let queues = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(family)
+            .queue_priorities(&priorities)];
+        let mut features12 =
+            vk::PhysicalDeviceVulkan12Features::default().buffer_device_address(true);
+        let mut features = vk::PhysicalDeviceFeatures2::default()
+            .features(
+                vk::PhysicalDeviceFeatures::default()
+                    .shader_float64(true)
+                    .shader_int64(true),
+            )
+            .push_next(&mut features12);
+        let info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queues)
+            .push_next(&mut features);
+        // SAFETY: `pd` comes from this instance; `info` and its chain live
+        // through the call; the features were checked to be supported.
+        let device = unsafe { inst.create_device(pd, &info, None) }
+            .map_err(vk_err("creating the Vulkan device"))?;
+
+        let limits = props.limits;
+
+        let shared = Rc::new(Shared {
+            device,
+            allocated: Cell::new(0),
+            stalled: Cell::new(false),
+            graveyard: RefCell::new(Vec::new()),
+            instance,
+        });
+        let d = &shared.device;
+        // SAFETY: the family was created with one queue.
+        let queue = unsafe { d.get_device_queue(family, 0) };
+        // Null handles until created: Drop destroys whatever exists.
+        let mut ctx = Context {
+            shared: Rc::clone(&shared),
+            queue,
+            pool: vk::CommandPool::null(),
+            cmd: vk::CommandBuffer::null(),
+            fence: vk::Fence::null(),
+            queries: vk::QueryPool::null(),
+            pending: Cell::new(false),
+            timeout: DEFAULT_TIMEOUT_S,
+            name: candidate.name,
+            kind: kind_name(candidate.kind),
+            memory,
+            max_groups: limits.max_compute_work_group_count,
+            max_bytes,
+            max_push: limits.max_push_constants_size,
+            timestamp_ns: f64::from(limits.timestamp_period),
+            timestamp_mask: if timestamp_bits >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << timestamp_bits) - 1
+            },
+        };
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        // SAFETY: valid device and create infos (here and below).
+        ctx.pool = unsafe { d.create_command_pool(&pool_info, None) }
+            .map_err(vk_err("creating a command pool"))?;
+        let alloc = vk::CommandBufferAllocateInfo::default()
+            .command_pool(ctx.pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        // SAFETY: as above; freed with the pool.
+        ctx.cmd = unsafe { d.allocate_command_buffers(&alloc) }
+            .map_err(vk_err("allocating a command buffer"))?[0];
+        // SAFETY: as above.
+        ctx.fence = unsafe { d.create_fence(&vk::FenceCreateInfo::default(), None) }
+            .map_err(vk_err("creating a fence"))?;
+        let query_info = vk::QueryPoolCreateInfo::default()
+            .query_type(vk::QueryType::TIMESTAMP)
+            .query_count(2);
+        // SAFETY: as above.
+        ctx.queries = unsafe { d.create_query_pool(&query_info, None) }
+            .map_err(vk_err("creating a timestamp query pool"))?;
+        Ok(ctx)
+    }
+
+    /// The instance, with the validation layer and its messenger if asked.
+    fn instance(opts: &Options) -> Result<Instance, GpuError> {
+        // SAFETY: loading libvulkan runs its initialisers; that is the point.
+        let entry = unsafe { ash::Entry::load() }.map_err(|e| GpuError::NoLoader(e.to_string()))?;
+        if opts.validation {
+            // SAFETY: a plain query of the loader.
+            let layers = unsafe { entry.enumerate_instance_layer_properties() }
+                .map_err(vk_err("listing Vulkan layers"))?;
+            if !layers
+                .iter()
+                .any(|l| l.layer_name_as_c_str() == Ok(VALIDATION_LAYER))
+            {
+                return Err(GpuError::NoValidationLayer);
+            }
+        }
+        let messages = Box::new(Mutex::new(Vec::new()));
+        let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+            .message_severity(
+                vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                    | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+            )
+            .message_type(
+                vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                    | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                    | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+            )
+            .pfn_user_callback(Some(on_message))
+            .user_data(&*messages as *const Mutex<Vec<String>> as *mut c_void);
+        let app = vk::ApplicationInfo::default()
+            .application_name(c"linespace")
+            .engine_name(c"linespace")
+            .api_version(vk::API_VERSION_1_2);
+        let layers = [VALIDATION_LAYER.as_ptr()];
+        let extensions = [ash::ext::debug_utils::NAME.as_ptr()];
+        let mut info = vk::InstanceCreateInfo::default().application_info(&app);
+        if opts.validation {
+            // Chained too, so instance creation and destruction are checked.
+            info = info
+                .enabled_layer_names(&layers)
+                .enabled_extension_names(&extensions)
+                .push_next(&mut messenger_info);
+        }
+        // SAFETY: `info` and everything it points to live through the call.
+        let instance = unsafe { entry.create_instance(&info, None) }.map_err(|code| match code {
+            vk::Result::ERROR_INCOMPATIBLE_DRIVER => GpuError::NoDevice(
+                "no Vulkan driver found, or none supports Vulkan 1.2 (install one, e.g. Debian: mesa-vulkan-drivers)"
+                    .into(),
+            ),
+            code => vk_err("creating the Vulkan instance")(code),
+        })?;
+        let mut instance = Instance {
+            _entry: entry,
+            instance,
+            debug: None,
+            messages,
+        };
+        if opts.validation {
+            let loader = ash::ext::debug_utils::Instance::new(&instance._entry, &instance.instance);
+            // SAFETY: the extension is enabled; the user data outlives the
+            // messenger (see `Instance`).
+            let messenger = unsafe { loader.create_debug_utils_messenger(&messenger_info, None) }
+                .map_err(vk_err("creating the validation messenger"))?;
+            instance.debug = Some((loader, messenger));
+        }
+        Ok(instance)
+    }
+
+    /// The physical device to use, or why there is none.
+    fn choose(instance: &ash::Instance) -> Result<Candidate, GpuError> {
+        // SAFETY: a plain query of a valid instance.
+        let devices = unsafe { instance.enumerate_physical_devices() }
+            .map_err(vk_err("listing Vulkan devices"))?;
+        let mut candidates: Vec<Candidate> = devices
+            .into_iter()
+            .map(|pd| Self::examine(instance, pd))
+            .collect();
+        if candidates.is_empty() {
+            return Err(GpuError::NoDevice("no Vulkan devices found".into()));
+        }
+        let describe = |cs: &[Candidate]| {
+            cs.iter()
+                .map(|c| {
+                    let lacks = if c.missing.is_empty() {
+                        String::from("usable")
+                    } else {
+                        format!("lacks {}", c.missing.join(", "))
+                    };
+                    format!("{} ({}): {lacks}", c.name, kind_name(c.kind))
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
+        if let Ok(wanted) = std::env::var("LINESPACE_VK_DEVICE") {
+            let needle = wanted.to_lowercase();
+            let (named, others): (Vec<_>, Vec<_>) = candidates
+                .into_iter()
+                .partition(|c| c.name.to_lowercase().contains(&needle));
+            if named.is_empty() {
+                return Err(GpuError::NoDevice(format!(
+                    "LINESPACE_VK_DEVICE={wanted} names none of: {}",
+                    describe(&others)
+                )));
+            }
+            candidates = named;
+        }
+        let summary = describe(&candidates);
+        candidates
+            .into_iter()
+            .filter(|c| c.missing.is_empty())
+            .min_by_key(|c| kind_rank(c.kind))
+            .ok_or(GpuError::NoDevice(summary))
+    }
+
+    /// What `pd` offers of what the context needs.
+    fn examine(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Candidate {
+        // SAFETY: plain queries of a physical device of this instance.
+        let (props, families) = unsafe {
+            (
+                instance.get_physical_device_properties(pd),
+                instance.get_physical_device_queue_family_properties(pd),
+            )
+        };
+        let name = props.device_name_as_c_str().map_or_else(
+            |_| String::from("(unnamed)"),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let mut missing = Vec::new();
+        let compute: Vec<(u32, u32)> = (0u32..)
+            .zip(&families)
+            .filter(|(_, f)| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .map(|(i, f)| (i, f.timestamp_valid_bits))
+            .collect();
+        let queue_family = compute.iter().copied().find(|&(_, bits)| bits > 0);
+        if compute.is_empty() {
+            missing.push("a compute queue".into());
+        } else if queue_family.is_none() {
+            missing.push("timestamps on a compute queue".into());
+        }
+        if props.api_version < vk::API_VERSION_1_2 {
+            missing.push(format!(
+                "Vulkan 1.2 (has {}.{})",
+                vk::api_version_major(props.api_version),
+                vk::api_version_minor(props.api_version)
+            ));
+        } else {
+            let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
+            let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12);
+            // SAFETY: the chain holds a Vulkan 1.2 structure and the device
+            // has Vulkan 1.2.
+            unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+            let core = f2.features;
+            if core.shader_float64 == vk::FALSE {
+                missing.push("shaderFloat64".into());
+            }
+            if core.shader_int64 == vk::FALSE {
+                missing.push("shaderInt64".into());
+            }
+            if f12.buffer_device_address == vk::FALSE {
+                missing.push("bufferDeviceAddress".into());
+            }
+        }
+        Candidate {
+            device: pd,
+            name,
+            kind: props.device_type,
+            queue_family,
+            missing,
+        }
+    }
+
+    pub fn device_name(&self) -> &str {
+        &self.name
+    }
+
+    /// "discrete", "integrated", "virtual", "cpu" or "other".
+    pub fn device_type(&self) -> &'static str {
+        self.kind
+    }
+
+    /// The most workgroups one dispatch may have along each axis.
+    pub fn max_workgroups(&self) -> [u32; 3] {
+        self.max_groups
+    }
+
+    /// The largest buffer this device can allocate in one piece.
+    pub fn max_buffer_bytes(&self) -> u64 {
+        self.max_bytes
+    }
+
+    /// A device-local storage buffer with a device address, filled with
+    /// `bytes` through a staging buffer (zero length: a 16-byte buffer).
+    pub fn upload(&self, what: &str, bytes: &[u8]) -> Result<Buffer, GpuError> {
+        let len = bytes.len() as u64;
+        let buf = self.device_buffer(what, len)?;
+        if len < buf.size {
+            self.zero(&buf)?;
+        }
+        self.write(&buf, 0, bytes)?;
+        Ok(buf)
+    }
+
+    /// A zero-filled device-local storage buffer of `bytes` bytes (at least
+    /// 16).
+    pub fn storage(&self, what: &str, bytes: u64) -> Result<Buffer, GpuError> {
+        let buf = self.device_buffer(what, bytes)?;
+        self.zero(&buf)?;
+        Ok(buf)
+    }
+
+    /// Overwrites `buf[offset..offset + bytes.len()]` through a staging
+    /// buffer (per-frame updates).
+    ///
+    /// # Panics
+    /// If the range is not inside the buffer, or the buffer belongs to
+    /// another context.
+    pub fn write(&self, buf: &Buffer, offset: u64, bytes: &[u8]) -> Result<(), GpuError> {
+        self.check_own(&buf.shared);
+        let end = offset.checked_add(bytes.len() as u64);
+        assert!(
+            end.is_some_and(|end| end <= buf.size),
+            "write of {} bytes at offset {offset} into a buffer of {} bytes",
+            bytes.len(),
+            buf.size
+        );
+        if bytes.is_empty() {
+            return Ok(());
+        }
+        let chunk = (bytes.len() as u64).min(STAGING_CHUNK);
+        let (staging, mapped) = self.staging("a staging buffer for a write", chunk, false)?;
+        let mut at = offset;
+        for part in bytes.chunks(chunk as usize) {
+            // SAFETY: the mapping holds `chunk` >= part.len() bytes and the
+            // GPU is done with it (each submission is waited for).
+            unsafe { std::ptr::copy_nonoverlapping(part.as_ptr(), mapped, part.len()) };
+            let region = vk::BufferCopy {
+                src_offset: 0,
+                dst_offset: at,
+                size: part.len() as u64,
+            };
+            self.submit(|d, cmd| {
+                // SAFETY: both buffers are alive, the region lies inside both.
+                unsafe { d.cmd_copy_buffer(cmd, staging.buffer, buf.buffer, &[region]) }
+            })?;
+            at += part.len() as u64;
+        }
+        Ok(())
+    }
+
+    /// Reads the whole buffer back.
+    ///
+    /// # Panics
+    /// If the buffer belongs to another context.
+    pub fn read(&self, buf: &Buffer) -> Result<Vec<u8>, GpuError> {
+        self.check_own(&buf.shared);
+        let chunk = buf.size.min(STAGING_CHUNK);
+        let (staging, mapped) = self.staging("a staging buffer for a read", chunk, true)?;
+        let mut out = Vec::with_capacity(buf.size as usize);
+        let mut at = 0;
+        while at < buf.size {
+            let len = (buf.size - at).min(chunk);
+            let region = vk::BufferCopy {
+                src_offset: at,
+                dst_offset: 0,
+                size: len,
+            };
+            self.submit(|d, cmd| {
+                let to_host = [vk::MemoryBarrier::default()
+                    .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+                    .dst_access_mask(vk::AccessFlags::HOST_READ)];
+                // SAFETY: both buffers are alive, the region lies inside
+                // both; the barrier makes the copy visible to the host.
+                unsafe {
+                    d.cmd_copy_buffer(cmd, buf.buffer, staging.buffer, &[region]);
+                    d.cmd_pipeline_barrier(
+                        cmd,
+                        vk::PipelineStageFlags::TRANSFER,
+                        vk::PipelineStageFlags::HOST,
+                        vk::DependencyFlags::empty(),
+                        &to_host,
+                        &[],
+                        &[],
+                    );
+                }
+            })?;
+            // SAFETY: the copy has finished and made `len` <= `chunk` bytes
+            // visible in the mapping.
+            out.extend_from_slice(unsafe { std::slice::from_raw_parts(mapped, len as usize) });
+            at += len;
+        }
+        Ok(out)
+    }
+
+    /// A compute pipeline for `spirv` (entry point "main") whose push
+    /// constants are `push_bytes` long.
+    ///
+    /// # Panics
+    /// If `spirv` does not start with the SPIR-V magic number, or
+    /// `push_bytes` is not a multiple of 4 within the device's limit.
+    pub fn kernel(&self, spirv: &[u32], push_bytes: u32) -> Result<Kernel, GpuError> {
+        assert_eq!(spirv.first(), Some(&0x0723_0203), "not SPIR-V");
+        assert!(
+            push_bytes.is_multiple_of(4) && push_bytes <= self.max_push,
+            "push constants of {push_bytes} bytes (a multiple of 4, at most {})",
+            self.max_push
+        );
+        let d = &self.shared.device;
+        // SAFETY: valid device; `spirv` outlives the call.
+        let module = unsafe {
+            d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None)
+        }
+        .map_err(vk_err("creating a shader module"))?;
+        let ranges = [vk::PushConstantRange {
+            stage_flags: vk::ShaderStageFlags::COMPUTE,
+            offset: 0,
+            size: push_bytes,
+        }];
+        let ranges: &[_] = if push_bytes == 0 { &[] } else { &ranges };
+        // Null pipeline until created: Drop destroys whatever exists.
+        let mut kernel = Kernel {
+            shared: Rc::clone(&self.shared),
+            pipeline: vk::Pipeline::null(),
+            layout: vk::PipelineLayout::null(),
+            push_bytes,
+        };
+        let layout_info = vk::PipelineLayoutCreateInfo::default().push_constant_ranges(ranges);
+        // SAFETY: valid device and create info.
+        let layout = unsafe { d.create_pipeline_layout(&layout_info, None) };
+        let pipeline = layout.map(|layout| {
+            kernel.layout = layout;
+            let stage = vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::COMPUTE)
+                .module(module)
+                .name(c"main");
+            let info = vk::ComputePipelineCreateInfo::default()
+                .stage(stage)
+                .layout(layout);
+            // SAFETY: module and layout are alive; one create info, so one
+            // pipeline (null on failure).
+            unsafe { d.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) }
+        });
+        // SAFETY: the pipeline (if any) no longer needs its module.
+        unsafe { d.destroy_shader_module(module, None) };
+        let pipelines = pipeline
+            .map_err(vk_err("creating a pipeline layout"))?
+            .map_err(|(_, code)| vk_err("creating a compute pipeline")(code))?;
+        kernel.pipeline = pipelines[0];
+        Ok(kernel)
+    }
+
+    /// Records all dispatches into one command buffer (a compute→compute
+    /// memory barrier between consecutive dispatches, a timestamp before the
+    /// first and after the last), submits, waits with the timeout, and
+    /// returns the GPU seconds between the timestamps (0 for no dispatches).
+    ///
+    /// # Panics
+    /// If a dispatch's push constants are not the kernel's size, its
+    /// workgroups exceed [`Context::max_workgroups`], or the kernel belongs
+    /// to another context.
+    pub fn run(&self, kernel: &Kernel, dispatches: &[Dispatch]) -> Result<f64, GpuError> {
+        self.check_own(&kernel.shared);
+        for dispatch in dispatches {
+            assert_eq!(
+                dispatch.push.len(),
+                kernel.push_bytes as usize,
+                "push constants of a dispatch"
+            );
+            assert!(
+                dispatch
+                    .groups
+                    .iter()
+                    .zip(&self.max_groups)
+                    .all(|(g, m)| g <= m),
+                "dispatch of {:?} workgroups exceeds the device's {:?}",
+                dispatch.groups,
+                self.max_groups
+            );
+        }
+        if dispatches.is_empty() {
+            return Ok(0.0);
+        }
+        self.submit(|d, cmd| {
+            let between = [vk::MemoryBarrier::default()
+                .src_access_mask(vk::AccessFlags::SHADER_WRITE)
+                .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+            // SAFETY: the pipeline, layout and query pool are alive; push
+            // constants match the layout's range (checked above).
+            unsafe {
+                d.cmd_reset_query_pool(cmd, self.queries, 0, 2);
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
+                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, self.queries, 0);
+                for (i, dispatch) in dispatches.iter().enumerate() {
+                    if i > 0 {
+                        d.cmd_pipeline_barrier(
+                            cmd,
+                            vk::PipelineStageFlags::COMPUTE_SHADER,
+                            vk::PipelineStageFlags::COMPUTE_SHADER,
+                            vk::DependencyFlags::empty(),
+                            &between,
+                            &[],
+                            &[],
+                        );
+                    }
+                    if !dispatch.push.is_empty() {
+                        d.cmd_push_constants(
+                            cmd,
+                            kernel.layout,
+                            vk::ShaderStageFlags::COMPUTE,
+                            0,
+                            &dispatch.push,
+                        );
+                    }
+                    let [x, y, z] = dispatch.groups;
+                    d.cmd_dispatch(cmd, x, y, z);
+                }
+                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, self.queries, 1);
+            }
+        })?;
+        let mut stamps = [0u64; 2];
+        // SAFETY: both queries were written by the finished submission.
+        unsafe {
+            self.shared.device.get_query_pool_results(
+                self.queries,
+                0,
+                &mut stamps,
+                vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+            )
+        }
+        .map_err(vk_err("reading GPU timestamps"))?;
+        let ticks = stamps[1].wrapping_sub(stamps[0]) & self.timestamp_mask;
+        Ok(ticks as f64 * self.timestamp_ns * 1e-9)
+    }
+
+    /// How long a submission may take before it is reported as
+    /// [`GpuError::Timeout`] (default 120 s). The next call first waits for
+    /// the timed-out submission again, so a slow GPU can catch up.
+    pub fn set_timeout(&mut self, seconds: f64) {
+        self.timeout = seconds;
+    }
+
+    /// Validation messages (warning and error severity, all message types)
+    /// collected since the last call; empty when validation is off.
+    pub fn take_messages(&self) -> Vec<String> {
+        let messages = &self.shared.instance.messages;
+        std::mem::take(&mut *messages.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// Bytes of device memory this context currently holds in buffers.
+    pub fn allocated_bytes(&self) -> u64 {
+        self.shared.allocated.get()
+    }
+
+    fn check_own(&self, shared: &Rc<Shared>) {
+        assert!(
+            Rc::ptr_eq(shared, &self.shared),
+            "a buffer or kernel of another GPU context"
+        );
+    }
+
+    /// A storage buffer in device-local memory, not yet filled.
+    fn device_buffer(&self, what: &str, bytes: u64) -> Result<Buffer, GpuError> {
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER
+            | vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS
+            | vk::BufferUsageFlags::TRANSFER_SRC
+            | vk::BufferUsageFlags::TRANSFER_DST;
+        self.buffer(
+            what,
+            bytes.max(16),
+            usage,
+            vk::MemoryPropertyFlags::DEVICE_LOCAL,
+            vk::MemoryPropertyFlags::empty(),
+        )
+    }
+
+    /// A mapped host-visible buffer; reads prefer cached memory, which is
+    /// far faster for the CPU to read on discrete GPUs.
+    fn staging(&self, what: &str, bytes: u64, read: bool) -> Result<(Buffer, *mut u8), GpuError> {
+        let (usage, prefer) = if read {
+            (
+                vk::BufferUsageFlags::TRANSFER_DST,
+                vk::MemoryPropertyFlags::HOST_CACHED,
+            )
+        } else {
+            (
+                vk::BufferUsageFlags::TRANSFER_SRC,
+                vk::MemoryPropertyFlags::empty(),
+            )
+        };
+        let need = vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT;
+        let buf = self.buffer(what, bytes, usage, need, prefer)?;
+        // SAFETY: host-visible memory, not mapped yet; it stays mapped
+        // until freed, which unmaps it.
+        let mapped = unsafe {
+            self.shared.device.map_memory(
+                buf.memory,
+                0,
+                vk::WHOLE_SIZE,
+                vk::MemoryMapFlags::empty(),
+            )
+        }
+        .map_err(vk_err("mapping a staging buffer"))?;
+        Ok((buf, mapped.cast()))
+    }
+
+    /// A buffer of `bytes` bytes bound to its own allocation of a memory type
+    /// with `need` (and `prefer`, where there is one).
+    fn buffer(
+        &self,
+        what: &str,
+        bytes: u64,
+        usage: vk::BufferUsageFlags,
+        need: vk::MemoryPropertyFlags,
+        prefer: vk::MemoryPropertyFlags,
+    ) -> Result<Buffer, GpuError> {
+        // Zero fills cover whole words only.
+        let padded = bytes.next_multiple_of(4);
+        if padded > self.max_bytes {
+            return Err(GpuError::TooLarge {
+                what: what.to_owned(),
+                bytes,
+                limit: self.max_bytes,
+            });
+        }
+        let d = &self.shared.device;
+        let info = vk::BufferCreateInfo::default()
+            .size(padded)
+            .usage(usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid device and create info.
+        let buffer =
+            unsafe { d.create_buffer(&info, None) }.map_err(vk_err("creating a buffer"))?;
+        // Null memory until allocated: Drop frees whatever exists.
+        let mut buf = Buffer {
+            shared: Rc::clone(&self.shared),
+            buffer,
+            memory: vk::DeviceMemory::null(),
+            held: 0,
+            size: bytes,
+            address: 0,
+        };
+        // SAFETY: `buffer` is alive.
+        let reqs = unsafe { d.get_buffer_memory_requirements(buffer) };
+        let type_index = self
+            .memory_type(reqs.memory_type_bits, need | prefer)
+            .or_else(|| self.memory_type(reqs.memory_type_bits, need))
+            .ok_or(GpuError::Vk {
+                what: "finding a memory type for a buffer",
+                code: vk::Result::ERROR_OUT_OF_DEVICE_MEMORY,
+            })?;
+        let address = usage.contains(vk::BufferUsageFlags::SHADER_DEVICE_ADDRESS);
+        let mut flags =
+            vk::MemoryAllocateFlagsInfo::default().flags(vk::MemoryAllocateFlags::DEVICE_ADDRESS);
+        let mut alloc = vk::MemoryAllocateInfo::default()
+            .allocation_size(reqs.size)
+            .memory_type_index(type_index);
+        if address {
+            alloc = alloc.push_next(&mut flags);
+        }
+        let alloc_what = if address {
+            "allocating device memory for a storage buffer"
+        } else {
+            "allocating host memory for a staging buffer"
+        };
+        // SAFETY: valid device and allocate info.
+        buf.memory = unsafe { d.allocate_memory(&alloc, None) }.map_err(vk_err(alloc_what))?;
+        buf.held = reqs.size;
+        self.shared
+            .allocated
+            .set(self.shared.allocated.get() + reqs.size);
+        // SAFETY: fresh buffer and memory of a type it allows, offset 0.
+        unsafe { d.bind_buffer_memory(buffer, buf.memory, 0) }
+            .map_err(vk_err("binding buffer memory"))?;
+        if address {
+            // SAFETY: the buffer has SHADER_DEVICE_ADDRESS usage and memory
+            // allocated with DEVICE_ADDRESS, bound above.
+            buf.address = unsafe {
+                d.get_buffer_device_address(&vk::BufferDeviceAddressInfo::default().buffer(buffer))
+            };
+        }
+        Ok(buf)
+    }
+
+    /// The first memory type allowed by `bits` that has all of `flags`.
+    fn memory_type(&self, bits: u32, flags: vk::MemoryPropertyFlags) -> Option<u32> {
+        let count = self.memory.memory_type_count as usize;
+        (0u32..)
+            .zip(&self.memory.memory_types[..count])
+            .find(|&(i, t)| bits & (1 << i) != 0 && t.property_flags.contains(flags))
+            .map(|(i, _)| i)
+    }
+
+    /// Fills the whole buffer with zeros.
+    fn zero(&self, buf: &Buffer) -> Result<(), GpuError> {
+        self.submit(|d, cmd| {
+            // SAFETY: the buffer is alive and its size a multiple of 4.
+            unsafe { d.cmd_fill_buffer(cmd, buf.buffer, 0, vk::WHOLE_SIZE, 0) }
+        })
+    }
+
+    /// Records `record` after a barrier that orders it behind all earlier
+    /// work, submits it, and waits for it.
+    fn submit(&self, record: impl FnOnce(&ash::Device, vk::CommandBuffer)) -> Result<(), GpuError> {
+        self.settle()?;
+        let d = &self.shared.device;
+        let cmd = self.cmd;
+        let after_all = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::MEMORY_WRITE)
+            .dst_access_mask(vk::AccessFlags::MEMORY_READ | vk::AccessFlags::MEMORY_WRITE)];
+        let begin = vk::CommandBufferBeginInfo::default()
+            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+        // SAFETY: the fence and command buffer are not in use (settled
+        // above) and belong to this device.
+        unsafe {
+            d.reset_fences(&[self.fence])
+                .map_err(vk_err("resetting a fence"))?;
+            d.reset_command_buffer(cmd, vk::CommandBufferResetFlags::empty())
+                .map_err(vk_err("resetting the command buffer"))?;
+            d.begin_command_buffer(cmd, &begin)
+                .map_err(vk_err("beginning a command buffer"))?;
+            d.cmd_pipeline_barrier(
+                cmd,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::PipelineStageFlags::ALL_COMMANDS,
+                vk::DependencyFlags::empty(),
+                &after_all,
+                &[],
+                &[],
+            );
+        }
+        record(d, cmd);
+        let cmds = [cmd];
+        let submits = [vk::SubmitInfo::default().command_buffers(&cmds)];
+        // SAFETY: the command buffer is recorded; queue and fence are this
+        // device's and the fence is unsignalled.
+        unsafe {
+            d.end_command_buffer(cmd)
+                .map_err(vk_err("recording a command buffer"))?;
+            d.queue_submit(self.queue, &submits, self.fence)
+                .map_err(vk_err("submitting to the GPU"))?;
+        }
+        self.pending.set(true);
+        self.settle()
+    }
+
+    /// Waits for the last submission, if it has not finished yet.
+    fn settle(&self) -> Result<(), GpuError> {
+        if !self.pending.get() {
+            return Ok(());
+        }
+        // Saturating: NaN and negative timeouts wait not at all.
+        let nanos = (self.timeout * 1e9) as u64;
+        // SAFETY: the fence belongs to this device.
+        match unsafe {
+            self.shared
+                .device
+                .wait_for_fences(&[self.fence], true, nanos)
+        } {
+            Ok(()) => {
+                self.pending.set(false);
+                self.shared.unstall();
+                Ok(())
+            }
+            Err(vk::Result::TIMEOUT) => {
+                self.shared.stalled.set(true);
+                Err(GpuError::Timeout {
+                    seconds: self.timeout,
+                })
+            }
+            Err(code) => Err(vk_err("waiting for the GPU")(code)),
+        }
+    }
+}
+
+impl Drop for Context {
+    fn drop(&mut self) {
+        let d = &self.shared.device;
+        // SAFETY: after waiting for idle (an error changes nothing here)
+        // nothing uses these handles; null ones are ignored by Vulkan.
+        unsafe {
+            let _ = d.device_wait_idle();
+            d.destroy_query_pool(self.queries, None);
+            d.destroy_fence(self.fence, None);
+            d.destroy_command_pool(self.pool, None);
+        }
+        self.shared.unstall();
+    }
+}
+
