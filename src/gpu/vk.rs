@@ -1119,3 +1119,198 @@ impl Drop for Context {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A validating context, or `None` (test skipped) where Vulkan is
+    /// missing; on CI a missing Vulkan fails instead.
+    fn context() -> Option<Context> {
+        match Context::new(&Options { validation: true }) {
+            Ok(ctx) => Some(ctx),
+            Err(
+                e @ (GpuError::NoLoader(_) | GpuError::NoDevice(_) | GpuError::NoValidationLayer),
+            ) => {
+                assert!(
+                    std::env::var("CI").as_deref() != Ok("true"),
+                    "Vulkan is required on CI: {e}"
+                );
+                println!("skipped: {e}");
+                None
+            }
+            Err(e) => panic!("creating the GPU context: {e}"),
+        }
+    }
+
+    fn assert_quiet(ctx: &Context) {
+        let messages = ctx.take_messages();
+        assert!(
+            messages.is_empty(),
+            "validation messages:\n{}",
+            messages.join("\n")
+        );
+    }
+
+    fn selftest(ctx: &Context) -> Kernel {
+        let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
+        ctx.kernel(&spirv, 24).expect("self-test kernel")
+    }
+
+    /// Push constants of the self-test shader.
+    fn push(src: &Buffer, dst: &Buffer, base: u32, count: u32) -> Vec<u8> {
+        let mut p = Vec::with_capacity(24);
+        p.extend_from_slice(&src.address().to_le_bytes());
+        p.extend_from_slice(&dst.address().to_le_bytes());
+        p.extend_from_slice(&base.to_le_bytes());
+        p.extend_from_slice(&count.to_le_bytes());
+        p
+    }
+
+    fn words(bytes: &[u8]) -> Vec<u32> {
+        bytes
+            .chunks_exact(4)
+            .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]))
+            .collect()
+    }
+
+    #[test]
+    fn selftest_shader_runs() {
+        let Some(ctx) = context() else { return };
+        println!("device: {} ({})", ctx.device_name(), ctx.device_type());
+        let input: Vec<u32> = (0..1000u32).map(|i| i * 7 + 3).collect();
+        let bytes: Vec<u8> = input.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let src = ctx.upload("self-test input", &bytes).unwrap();
+        let dst = ctx.storage("self-test output", bytes.len() as u64).unwrap();
+        assert_eq!(src.size(), bytes.len() as u64);
+        assert_ne!(src.address(), 0);
+        assert!(ctx.allocated_bytes() >= 2 * bytes.len() as u64);
+        let kernel = selftest(&ctx);
+        let n = input.len() as u32;
+
+        let one = [Dispatch {
+            push: push(&src, &dst, 0, n),
+            groups: [n.div_ceil(64), 1, 1],
+        }];
+        let seconds = ctx.run(&kernel, &one).unwrap();
+        assert!(seconds.is_finite() && seconds >= 0.0, "{seconds} s");
+        let want: Vec<u32> = input.iter().map(|x| 2 * x + 1).collect();
+        assert_eq!(words(&ctx.read(&dst).unwrap()), want);
+
+        // Four dispatches of 5 groups (320 items) each, offset by `base`.
+        let dst2 = ctx
+            .storage("self-test output 2", bytes.len() as u64)
+            .unwrap();
+        let several: Vec<Dispatch> = (0..4)
+            .map(|k| Dispatch {
+                push: push(&src, &dst2, k * 320, n),
+                groups: [5, 1, 1],
+            })
+            .collect();
+        let seconds = ctx.run(&kernel, &several).unwrap();
+        assert!(seconds.is_finite() && seconds >= 0.0, "{seconds} s");
+        assert_eq!(words(&ctx.read(&dst2).unwrap()), want);
+        assert_eq!(ctx.run(&kernel, &[]).unwrap(), 0.0);
+        assert_quiet(&ctx);
+    }
+
+    #[test]
+    fn write_then_read() {
+        let Some(ctx) = context() else { return };
+        let buf = ctx.storage("scratch", 100).unwrap();
+        assert_eq!(ctx.read(&buf).unwrap(), vec![0; 100]);
+        ctx.write(&buf, 10, &[1, 2, 3, 4, 5]).unwrap();
+        let mut want = vec![0u8; 100];
+        want[10..15].copy_from_slice(&[1, 2, 3, 4, 5]);
+        assert_eq!(ctx.read(&buf).unwrap(), want);
+        ctx.write(&buf, 97, &[9, 9, 9]).unwrap();
+        want[97..].fill(9);
+        assert_eq!(ctx.read(&buf).unwrap(), want);
+
+        let empty = ctx.upload("empty", &[]).unwrap();
+        assert_eq!(ctx.read(&empty).unwrap(), vec![0; 16]);
+        let small = ctx.upload("small", &[7, 7, 7]).unwrap();
+        assert_eq!(
+            ctx.read(&small).unwrap(),
+            vec![7, 7, 7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+        );
+        assert_quiet(&ctx);
+    }
+
+    #[test]
+    fn too_large_is_refused_before_allocating() {
+        let Some(ctx) = context() else { return };
+        let limit = ctx.max_buffer_bytes();
+        assert!(limit > 0 && limit < u64::MAX);
+        let before = ctx.allocated_bytes();
+        match ctx.storage("huge", limit + 1) {
+            Err(GpuError::TooLarge {
+                what,
+                bytes,
+                limit: l,
+            }) => {
+                assert_eq!((what.as_str(), bytes, l), ("huge", limit + 1, limit));
+            }
+            Err(e) => panic!("expected TooLarge, got {e}"),
+            Ok(_) => panic!("expected TooLarge, got a buffer"),
+        }
+        assert_eq!(ctx.allocated_bytes(), before);
+        assert_quiet(&ctx);
+    }
+
+    /// A run that outlasts the timeout is an error, and what is dropped
+    /// meanwhile waits for the GPU instead of being freed under it.
+    #[test]
+    fn timeout_is_an_error_and_recoverable() {
+        let Some(mut ctx) = context() else { return };
+        let n = 1u32 << 20;
+        let bytes: Vec<u8> = (0..n).flat_map(|x| x.to_le_bytes()).collect();
+        let src = ctx.upload("timeout input", &bytes).unwrap();
+        let dst = ctx.storage("timeout output", bytes.len() as u64).unwrap();
+        let kernel = selftest(&ctx);
+        let run = [Dispatch {
+            push: push(&src, &dst, 0, n),
+            groups: [n / 64, 1, 1],
+        }];
+        ctx.set_timeout(0.0);
+        match ctx.run(&kernel, &run) {
+            Ok(_) => println!("the run beat a zero timeout"),
+            Err(GpuError::Timeout { seconds }) => assert_eq!(seconds, 0.0),
+            Err(e) => panic!("expected a timeout, got {e}"),
+        }
+        drop(kernel);
+        drop(src);
+        ctx.set_timeout(DEFAULT_TIMEOUT_S);
+        let out = words(&ctx.read(&dst).unwrap());
+        assert!(out.iter().zip(0..).all(|(&y, x)| y == 2 * x + 1));
+        assert_eq!(ctx.allocated_bytes(), dst.held);
+        assert_quiet(&ctx);
+    }
+
+    /// Makes sure `take_messages` really reports: a push-constant range
+    /// shorter than the shader's block is a validation error.
+    #[test]
+    fn validation_messages_are_collected() {
+        let Some(ctx) = context() else { return };
+        let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
+        drop(ctx.kernel(&spirv, 16));
+        let messages = ctx.take_messages();
+        assert!(
+            messages.iter().any(|m| m.starts_with("ERROR VALIDATION: ")),
+            "{messages:?}"
+        );
+        assert!(ctx.take_messages().is_empty());
+    }
+
+    #[test]
+    fn buffers_and_kernels_outlive_their_context() {
+        let Some(ctx) = context() else { return };
+        let buf = ctx.storage("survivor", 64).unwrap();
+        let kernel = selftest(&ctx);
+        let held = ctx.allocated_bytes();
+        assert!(held >= 64);
+        assert_quiet(&ctx);
+        drop(ctx);
+        drop(kernel);
+        drop(buf);
+    }
+}
