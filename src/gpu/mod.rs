@@ -1,2 +1,3 @@
-//! GPU backend.
+//! GPU backend: the CPU's traversal as a Vulkan compute kernel.
 pub mod layout;
+pub mod vk;
