@@ -103,7 +103,6 @@ struct Params {
     uint64_t shadowed;
     uint tlas_kind;
     uint tlas_nodes;
-    uint instance_count;
     uint light_count;
     uint width;
     uint height;
@@ -117,8 +116,7 @@ struct Params {
     float up[3];
     float background[3];
     float pixel[2];
-    uint pad_;
-}; // 200 bytes
+}; // 192 bytes
 
 struct Push {
     uint64_t params;

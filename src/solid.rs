@@ -21,7 +21,7 @@ use crate::trace::{Accel, Ray, Tracer};
 
 /// One bit per root shaft, in the line space's order.
 pub struct SolidShafts {
-    pub(crate) words: Vec<u32>,
+    pub words: Vec<u32>,
     /// Shafts marked solid, and root shafts filled.
     pub solid: usize,
     pub filled: usize,

@@ -132,7 +132,6 @@ pub struct Params {
     pub shadowed: u64,
     pub tlas_kind: u32,
     pub tlas_nodes: u32,
-    pub instance_count: u32,
     pub light_count: u32,
     pub width: u32,
     pub height: u32,
@@ -146,7 +145,6 @@ pub struct Params {
     pub up: [f32; 3],
     pub background: [f32; 3],
     pub pixel: [f32; 2],
-    pub _pad: u32,
 }
 
 /// The push constants of each dispatch.
@@ -244,7 +242,10 @@ fn records() -> Vec<Record> {
         ),
         rec!(
             InstanceRecord,
-            [("asset", "uint", 1, asset), ("material", "uint", 1, material)]
+            [
+                ("asset", "uint", 1, asset),
+                ("material", "uint", 1, material)
+            ]
         ),
         rec!(
             LightRecord,
@@ -290,7 +291,6 @@ fn records() -> Vec<Record> {
                 ("shadowed", "uint64_t", 1, shadowed),
                 ("tlas_kind", "uint", 1, tlas_kind),
                 ("tlas_nodes", "uint", 1, tlas_nodes),
-                ("instance_count", "uint", 1, instance_count),
                 ("light_count", "uint", 1, light_count),
                 ("width", "uint", 1, width),
                 ("height", "uint", 1, height),
@@ -304,7 +304,6 @@ fn records() -> Vec<Record> {
                 ("up", "float", 3, up),
                 ("background", "float", 3, background),
                 ("pixel", "float", 2, pixel),
-                ("pad_", "uint", 1, _pad),
             ]
         ),
         rec!(

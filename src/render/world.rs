@@ -258,6 +258,16 @@ impl<'a> World<'a> {
         self.scene
     }
 
+    /// The animation frame the world is placed at.
+    pub fn frame(&self) -> f64 {
+        self.frame
+    }
+
+    /// Solid root shafts per asset, if [`World::prepare`] built them.
+    pub fn solid(&self) -> Option<&[SolidShafts]> {
+        self.solid.as_deref()
+    }
+
     pub fn global(&self) -> Option<&GlobalBake> {
         self.global.as_ref()
     }

@@ -1,0 +1,341 @@
+//! The Vulkan backend against the CPU: per pixel on every bundled scene, on
+//! adversarial ray queries, and over the frames of an animation. Runs on
+//! lavapipe in CI, with the Khronos validation layer on: any validation
+//! message fails the test.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+use linespace::gpu::layout::{HitRecord, RayRecord, BAD_RAY, NO_HIT};
+use linespace::gpu::vk::{GpuError, Options};
+use linespace::gpu::{Device, GpuScene};
+use linespace::render::world::{Mode, World};
+use linespace::render::{self, Frame};
+use linespace::scene::{LoadOptions, Scene};
+use linespace::tlas::TlasKind;
+use linespace::trace::Shadow;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn opts() -> LoadOptions {
+    LoadOptions {
+        cache_dir: Some(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bakes")),
+    }
+}
+
+fn load_sized(path: &Path, w: u32, h: u32) -> Scene {
+    let mut s = Scene::load(path, &opts(), &mut |_| {}).unwrap_or_else(|e| panic!("{e:#}"));
+    s.camera.width = w;
+    s.camera.height = h;
+    s
+}
+
+/// A validating context, or `None` (with the reason printed) where this
+/// machine has no Vulkan; in CI that is a failure.
+fn device() -> Option<Device> {
+    match Device::new(&Options { validation: true }) {
+        Ok(c) => Some(c),
+        Err(e @ (GpuError::NoLoader(_) | GpuError::NoDevice(_) | GpuError::NoValidationLayer)) => {
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "CI needs Vulkan (mesa-vulkan-drivers, vulkan-validationlayers): {e}"
+            );
+            eprintln!("skipped: {e}");
+            None
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn assert_no_messages(g: &GpuScene) {
+    let m = g.device().context().take_messages();
+    assert!(m.is_empty(), "validation messages:\n{}", m.join("\n"));
+}
+
+/// Compares a GPU frame with the CPU's: hits and shadow decisions must agree
+/// exactly, colours within 1/255 (8-bit sRGB).
+fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
+    let mut hit_diff = 0;
+    let mut shadow_diff = 0;
+    for (k, (a, b)) in cpu.hits.iter().zip(&gpu.hits).enumerate() {
+        if a != b {
+            hit_diff += 1;
+            if hit_diff <= 5 {
+                eprintln!("{what}: pixel {k}: cpu {a:?} gpu {b:?}");
+            }
+        }
+    }
+    for (a, b) in cpu.shadowed.iter().zip(&gpu.shadowed) {
+        shadow_diff += (a != b) as usize;
+    }
+    let (ca, cb) = (cpu.to_srgb8(), gpu.to_srgb8());
+    let colour_diff = ca
+        .iter()
+        .zip(&cb)
+        .filter(|(a, b)| a.iter().zip(b.iter()).any(|(x, y)| x.abs_diff(*y) > 1))
+        .count();
+    assert_eq!(
+        cpu.shadow_rays, gpu.shadow_rays,
+        "{what}: shadow rays traced"
+    );
+    assert!(
+        hit_diff == 0 && shadow_diff == 0 && colour_diff == 0,
+        "{what}: {hit_diff} hits, {shadow_diff} shadow decisions, {colour_diff} colours differ"
+    );
+}
+
+fn scene_files() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    let mut dirs = vec![PathBuf::from(ROOT).join("scenes")];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|e| e == "ron") {
+                v.push(p);
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+#[test]
+fn gpu_renders_match_the_cpu_on_every_scene() {
+    let Some(dev) = device() else { return };
+    let mut dev = Some(dev);
+    for f in scene_files() {
+        let needs_data = std::fs::read_to_string(&f)
+            .unwrap()
+            .contains("shared/data/");
+        if needs_data && common::data_dir(&format!("scene {}", f.display())).is_none() {
+            continue;
+        }
+        let scene = load_sized(&f, 40, 30);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let mut g = GpuScene::new(dev.take().unwrap(), &world).unwrap();
+        let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
+        let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
+        compare(&f.display().to_string(), &cpu, &gpu.frame);
+        assert_no_messages(&g);
+        dev = Some(g.into_device());
+    }
+}
+
+fn scene(name: &str, w: u32, h: u32) -> Option<Scene> {
+    let f = PathBuf::from(ROOT).join("scenes").join(name);
+    let needs_data = std::fs::read_to_string(&f)
+        .unwrap()
+        .contains("shared/data/");
+    if needs_data && common::data_dir(&format!("scene {}", f.display())).is_none() {
+        return None;
+    }
+    Some(load_sized(&f, w, h))
+}
+
+#[test]
+fn gpu_shadow_modes_and_top_levels_match_the_cpu() {
+    let Some(mut dev) = device() else { return };
+    let shadows = [
+        Shadow::Exact,
+        Shadow::Shaft {
+            level: 0,
+            near: 0.0,
+        },
+        Shadow::Shaft {
+            level: 1,
+            near: 1.0,
+        },
+        Shadow::Shaft {
+            level: 2,
+            near: 4.0,
+        },
+        Shadow::Solid { near: 0.0 },
+        Shadow::Solid { near: 1.0 },
+    ];
+    for name in ["default.ron", "grids/bunny-m4.ron", "sponza.ron"] {
+        let Some(scene) = scene(name, 64, 48) else {
+            continue;
+        };
+        for tlas in [TlasKind::Bvh, TlasKind::List] {
+            let mut world = World::new(&scene, Mode::Local, tlas, 0.0, None).unwrap();
+            world.prepare(Shadow::Solid { near: 0.0 });
+            let mut g = GpuScene::new(dev, &world).unwrap();
+            for shadow in shadows {
+                let cpu = render::render(&world, &scene.camera, shadow).unwrap();
+                let gpu = g.render(&scene.camera, shadow).unwrap();
+                compare(&format!("{name} {tlas:?} {shadow}"), &cpu, &gpu.frame);
+            }
+            assert_no_messages(&g);
+            dev = g.into_device();
+        }
+    }
+}
+
+#[test]
+fn gpu_animation_frames_match_the_cpu() {
+    let Some(mut dev) = device() else { return };
+    for name in ["dynamic-bunnies.ron", "dynamic-dragons.ron", "default.ron"] {
+        let Some(scene) = scene(name, 48, 36) else {
+            continue;
+        };
+        let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let mut g = GpuScene::new(dev, &world).unwrap();
+        for k in 0..4 {
+            if k > 0 {
+                world.update(k as f64 * 7.0, None).unwrap();
+                g.update(&world).unwrap();
+            }
+            let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
+            let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
+            compare(&format!("{name} frame {k}"), &cpu, &gpu.frame);
+        }
+        assert_no_messages(&g);
+        dev = g.into_device();
+    }
+}
+
+/// Rays no structure likes: camera and random rays, axis-parallel and nearly
+/// parallel directions, origins on and inside instance boxes, tiny and huge
+/// directions, far origins, short and empty segments, and invalid rays.
+fn adversarial_rays(world: &World, rng: &mut common::Rng) -> Vec<RayRecord> {
+    let scene = world.scene();
+    let cam = render::Pinhole::new(&scene.camera);
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let mut rays = Vec::new();
+    let mut push = |o: Vec3, d: Vec3, tmin: f32, tmax: f32| {
+        rays.push(RayRecord {
+            origin: o.into(),
+            tmin,
+            dir: d.into(),
+            tmax,
+        })
+    };
+    for k in 0..400 {
+        let (o, d) = cam.ray(rng.below(w as usize) as u32, rng.below(h as usize) as u32);
+        push(o, d, 0.0, f32::INFINITY);
+        if k % 4 == 0 {
+            push(o, d, rng.range(0.0, 5.0), rng.range(5.0, 20.0));
+        }
+    }
+    let boxes: Vec<_> = world.placed.iter().map(|p| p.bounds).collect();
+    let axes = [Vec3::X, Vec3::Y, Vec3::Z, -Vec3::X, -Vec3::Y, -Vec3::Z];
+    for k in 0..600 {
+        let b = boxes[rng.below(boxes.len())];
+        let size = b.max - b.min;
+        let inside = b.min + size * Vec3::new(rng.f32(), rng.f32(), rng.f32());
+        let target = b.min + size * Vec3::new(rng.f32(), rng.f32(), rng.f32());
+        let outside = inside + rng.unit() * size.max_element() * 2.0;
+        match k % 10 {
+            0 => push(inside, rng.unit(), 0.0, f32::INFINITY),
+            1 => push(outside, target - outside, 0.0, f32::INFINITY),
+            2 => push(outside, axes[rng.below(6)], 0.0, f32::INFINITY),
+            3 => {
+                // On a box face, moving along it.
+                let mut o = inside;
+                o.x = b.min.x;
+                push(o, axes[1 + rng.below(2)], 0.0, f32::INFINITY)
+            }
+            4 => {
+                let a = axes[rng.below(6)];
+                push(inside, a + rng.unit() * 1e-7, 0.0, f32::INFINITY)
+            }
+            5 => push(outside, (target - outside) * 1e-30, 0.0, f32::INFINITY),
+            6 => push(outside, (target - outside) * 1e30, 0.0, f32::INFINITY),
+            7 => {
+                let far = target + rng.unit() * 1e30;
+                push(far, target - far, 0.0, f32::INFINITY)
+            }
+            8 => push(outside, target - outside, 0.2, 0.9),
+            _ => push(inside, rng.unit(), 0.0, 0.0),
+        }
+    }
+    let bad = [
+        (Vec3::NAN, Vec3::X, 0.0, 1.0),
+        (Vec3::ZERO, Vec3::ZERO, 0.0, 1.0),
+        (Vec3::ZERO, Vec3::new(f32::INFINITY, 0.0, 0.0), 0.0, 1.0),
+        (Vec3::ZERO, Vec3::X, 2.0, 1.0),
+        (Vec3::ZERO, Vec3::X, -1.0, 1.0),
+        (Vec3::ZERO, Vec3::X, 0.0, f32::NAN),
+    ];
+    for (o, d, a, b) in bad {
+        push(o, d, a, b);
+    }
+    rays
+}
+
+/// The CPU's answer in the GPU's record.
+fn cpu_closest(world: &World, r: &RayRecord) -> HitRecord {
+    let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+    match world.closest_hit(o, d, r.tmin, r.tmax) {
+        Err(_) => HitRecord {
+            instance: NO_HIT,
+            prim: BAD_RAY,
+            ..HitRecord::default()
+        },
+        Ok(None) => HitRecord {
+            t: f32::INFINITY,
+            instance: NO_HIT,
+            prim: NO_HIT,
+            u: 0.0,
+            v: 0.0,
+        },
+        Ok(Some(s)) => HitRecord {
+            t: s.t,
+            instance: s.instance,
+            prim: s.prim,
+            u: s.u,
+            v: s.v,
+        },
+    }
+}
+
+#[test]
+fn gpu_ray_queries_match_the_cpu() {
+    let Some(mut dev) = device() else { return };
+    let mut rng = common::Rng(7);
+    for name in [
+        "default.ron",
+        "grids/bunny-m10.ron",
+        "grids/dragon-m3.ron",
+        "sponza.ron",
+    ] {
+        let Some(scene) = scene(name, 64, 48) else {
+            continue;
+        };
+        let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        world.prepare(Shadow::Solid { near: 0.0 });
+        let mut g = GpuScene::new(dev, &world).unwrap();
+        let rays = adversarial_rays(&world, &mut rng);
+        let (hits, _) = g.trace(&rays, None).unwrap();
+        let mut hit_count = 0;
+        for (r, h) in rays.iter().zip(&hits) {
+            let cpu = cpu_closest(&world, r);
+            hit_count += (cpu.instance != NO_HIT) as usize;
+            assert_eq!(cpu, *h, "{name}: closest hit of {r:?}");
+        }
+        assert!(hit_count > rays.len() / 4, "{name}: only {hit_count} hits");
+        for shadow in [
+            Shadow::Exact,
+            Shadow::Shaft {
+                level: 1,
+                near: 1.0,
+            },
+            Shadow::Solid { near: 0.5 },
+        ] {
+            let (occ, _) = g.trace(&rays, Some(shadow)).unwrap();
+            for (r, h) in rays.iter().zip(&occ) {
+                let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+                match world.occluded(o, d, r.tmin, r.tmax, shadow) {
+                    Err(_) => assert_eq!(h.prim, BAD_RAY, "{name}: {r:?} is refused"),
+                    Ok(b) => assert_eq!(h.instance, b as u32, "{name} {shadow}: {r:?}"),
+                }
+            }
+        }
+        assert_no_messages(&g);
+        dev = g.into_device();
+    }
+}
