@@ -299,4 +299,72 @@ fn scene_rays_agree_across_accels() {
     assert_eq!(answer("local", true), any_brute);
     let blocked = any_brute.lines().filter(|l| *l == "hit").count();
     assert_eq!(blocked, hits);
+    // The Vulkan backend prints the same answers.
+    let gpu = |any: bool| {
+        let mut args = vec!["rays", scene, "--backend", "vulkan", "--cache-dir", cache];
+        if any {
+            args.push("--any-hit");
+        }
+        let o = run(LSRENDER, &args, &rays);
+        let err = text(&o.stderr);
+        if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
+            eprintln!("skipped the Vulkan backend: {err}");
+            return None;
+        }
+        assert!(err.contains("stdin:801: ray direction is zero"), "{err}");
+        Some(text(&o.stdout))
+    };
+    if let Some(g) = gpu(false) {
+        assert_eq!(g, brute);
+        assert_eq!(gpu(true).unwrap(), any_brute);
+    }
+}
+
+/// `--backend vulkan` without a usable device fails with exit status 3;
+/// `--backend auto` says so and renders on the CPU.
+#[test]
+fn backend_without_a_device() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let cache = dir.path().to_str().unwrap();
+    let out = dir.path().join("a.png");
+    let args = |backend: &'static str| {
+        vec![
+            scene.to_string(),
+            "--backend".into(),
+            backend.into(),
+            "--width".into(),
+            "32".into(),
+            "--height".into(),
+            "24".into(),
+            "--cache-dir".into(),
+            cache.into(),
+            "-o".into(),
+            out.to_str().unwrap().into(),
+        ]
+    };
+    let o = Command::new(LSRENDER)
+        .args(args("vulkan"))
+        .env("LINESPACE_VK_DEVICE", "no such device")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("--backend vulkan:"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(!out.exists(), "no image without a device");
+    let o = Command::new(LSRENDER)
+        .args(args("auto"))
+        .env("LINESPACE_VK_DEVICE", "no such device")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("using the CPU"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(out.exists());
 }

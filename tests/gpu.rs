@@ -32,10 +32,12 @@ fn load_sized(path: &Path, w: u32, h: u32) -> Scene {
     s
 }
 
-/// A validating context, or `None` (with the reason printed) where this
-/// machine has no Vulkan; in CI that is a failure.
+/// A device with validation on (`LINESPACE_VK_VALIDATION=0` turns it off,
+/// for GPUs whose machine lacks the layer), or `None` (with the reason
+/// printed) where this machine has no Vulkan; in CI that is a failure.
 fn device() -> Option<Device> {
-    match Device::new(&Options { validation: true }) {
+    let validation = std::env::var_os("LINESPACE_VK_VALIDATION").is_none_or(|v| v != "0");
+    match Device::new(&Options { validation }) {
         Ok(c) => Some(c),
         Err(e @ (GpuError::NoLoader(_) | GpuError::NoDevice(_) | GpuError::NoValidationLayer)) => {
             assert!(

@@ -10,6 +10,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use linespace::bake::{human_bytes, Params};
 use linespace::format::Asset;
+use linespace::gpu::layout::RayRecord;
+use linespace::gpu::{vk, Device, GpuScene};
 use linespace::rays::{parse_ray, RayLine};
 use linespace::render::stats::{self, CountingAlloc};
 use linespace::render::world::{bake_global, Mode, World};
@@ -113,6 +115,13 @@ struct SceneArgs {
     /// thesis's list of boxes sorted by distance.
     #[arg(long, value_enum, default_value_t = TlasArg::Bvh)]
     tlas: TlasArg,
+    /// Where rays are traced: the CPU, the Vulkan compute backend (exit status
+    /// 3 when no Vulkan device can run it), or Vulkan where available, else
+    /// the CPU (saying so). The GPU traces `--accel local` only.
+    /// `LINESPACE_VK_VALIDATION=1` turns the Khronos validation layer on;
+    /// `LINESPACE_VK_DEVICE=NAME` picks a device by name.
+    #[arg(long, value_enum, default_value_t = BackendArg::Cpu)]
+    backend: BackendArg,
     /// n of the global line space (--accel global).
     #[arg(long, default_value_t = 6)]
     global_n: u32,
@@ -132,6 +141,53 @@ enum AccelArg {
     Tree,
     /// Every triangle, no structure: the reference.
     Brute,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum BackendArg {
+    Cpu,
+    Vulkan,
+    Auto,
+}
+
+/// `--backend vulkan` found no device that can run it (exit status 3).
+#[derive(Debug, thiserror::Error)]
+#[error("--backend vulkan: {0}")]
+struct NoGpu(String);
+
+/// Exit status when `--backend vulkan` cannot run.
+const EXIT_NO_GPU: u8 = 3;
+
+/// The GPU device `backend` asks for, or `None` for the CPU.
+fn gpu_device(backend: BackendArg, mode: Mode) -> Result<Option<Device>> {
+    if backend == BackendArg::Cpu {
+        return Ok(None);
+    }
+    if mode != Mode::Local {
+        if backend == BackendArg::Vulkan {
+            bail!("--backend vulkan traces --accel local only");
+        }
+        eprintln!("lsrender: --backend auto: the GPU traces --accel local only; using the CPU");
+        return Ok(None);
+    }
+    let opts = vk::Options {
+        validation: std::env::var_os("LINESPACE_VK_VALIDATION").is_some_and(|v| v == "1"),
+    };
+    match Device::new(&opts) {
+        Ok(d) => Ok(Some(d)),
+        Err(e) if backend == BackendArg::Auto => {
+            eprintln!("lsrender: --backend auto: {e}; using the CPU");
+            Ok(None)
+        }
+        Err(e) => Err(NoGpu(e.to_string()).into()),
+    }
+}
+
+/// Prints the validation layer's messages, if it is on and said anything.
+fn report_validation(g: &GpuScene) {
+    for m in g.device().context().take_messages() {
+        eprintln!("lsrender: Vulkan validation: {m}");
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -202,7 +258,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("lsrender: error: {e:#}");
-            ExitCode::FAILURE
+            if e.downcast_ref::<NoGpu>().is_some() {
+                ExitCode::from(EXIT_NO_GPU)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
@@ -305,6 +365,11 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global)?;
     let tlas_s = t.elapsed().as_secs_f64();
     let solid_s = world.prepare(a.shadows);
+    let t = Instant::now();
+    let device = gpu_device(a.scene_args.backend, mode)?;
+    let gpu_setup_s = t.elapsed().as_secs_f64();
+    let mut gpu = device.map(|d| GpuScene::new(d, &world)).transpose()?;
+    let gpu_upload_s = gpu.as_ref().map_or(0.0, |g| g.upload_seconds);
     let init_s = t_init.elapsed().as_secs_f64();
     let init_heap = stats::heap().0;
 
@@ -314,7 +379,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         indicatif::ProgressBar::new(frames as u64)
     };
     let mut per_frame = Vec::new();
-    let (mut render_total, mut rays_total) = (0.0, 0u64);
+    let (mut render_total, mut rays_total, mut gpu_total) = (0.0, 0u64, 0.0);
     for k in 0..frames {
         let t = Instant::now();
         let mut rebake_s = 0.0;
@@ -324,11 +389,21 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
                 .transpose()?;
             rebake_s = global.as_ref().map_or(0.0, |g| g.seconds);
             world.update(k as f64, global)?;
+            if let Some(g) = &mut gpu {
+                g.update(&world)?;
+            }
         }
         let update_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let frame = render::render(&world, &scene.camera, a.shadows)?;
+        let (frame, gpu_s) = match &mut gpu {
+            Some(g) => {
+                let f = g.render(&scene.camera, a.shadows)?;
+                (f.frame, Some(f.gpu_seconds))
+            }
+            None => (render::render(&world, &scene.camera, a.shadows)?, None),
+        };
         let render_s = t.elapsed().as_secs_f64();
+        gpu_total += gpu_s.unwrap_or(0.0);
         let rays = frame.primary_rays + frame.shadow_rays;
         render_total += render_s;
         rays_total += rays;
@@ -340,6 +415,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "update_seconds": update_s,
             "global_bake_seconds": rebake_s,
             "render_seconds": render_s,
+            "gpu_seconds": gpu_s,
             "primary_rays": frame.primary_rays,
             "shadow_rays": frame.shadow_rays,
             "mrays_per_second": rays as f64 / render_s / 1e6,
@@ -382,6 +458,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let (heap_now, heap_peak) = stats::heap();
     let stats = json!({
         "scene": path,
+        "backend": if gpu.is_some() { "vulkan" } else { "cpu" },
         "accel": format!("{:?}", mode).to_lowercase(),
         "tlas": format!("{:?}", a.scene_args.tlas_kind()).to_lowercase(),
         "shadows": a.shadows.to_string(),
@@ -398,8 +475,27 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "global_bake": global_bake_s,
             "top_level": tlas_s,
             "solid_shafts": solid_s,
+            "gpu_setup": gpu_setup_s,
+            "gpu_upload": gpu_upload_s,
             "total": init_s,
         },
+        "gpu": gpu.as_ref().map(|g| {
+            let m = g.memory();
+            json!({
+                "device": g.device().context().device_name(),
+                "device_type": g.device().context().device_type(),
+                "upload_seconds": g.upload_seconds,
+                "render_gpu_seconds": gpu_total,
+                "mrays_per_gpu_second": rays_total as f64 / gpu_total / 1e6,
+                "memory": {
+                    "asset_bytes": m.assets,
+                    "instance_bytes": m.instances,
+                    "bytes_per_instance": m.instances as f64 / scene.instances.len().max(1) as f64,
+                    "image_bytes": m.image,
+                    "allocated_bytes": g.device().context().allocated_bytes(),
+                },
+            })
+        }),
         "frames": per_frame,
         "render_seconds": render_total,
         "frames_per_second": frames as f64 / frame_s,
@@ -423,6 +519,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             (serde_json::to_string_pretty(&stats)? + "\n").as_bytes(),
         )
         .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(g) = &gpu {
+        report_validation(g);
     }
     if !a.quiet {
         print_summary(&stats, &output, frames, a.no_output);
@@ -474,6 +573,16 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
         b(&m["peak_rss_bytes"]), b(&m["heap_bytes_after_init"]), b(&m["heap_peak_bytes"]),
         b(&m["asset_file_bytes"]), b(&m["top_level_bytes"]), m["bytes_per_instance"]
     );
+    let g = &s["gpu"];
+    if !g.is_null() {
+        let gm = &g["memory"];
+        println!(
+            "  gpu         {} ({}): setup {:.1} ms, upload {:.1} ms, kernel {:.1} ms ({:.2} Mrays/s), memory: assets {}, instances {}, image {}",
+            g["device"].as_str().unwrap_or(""), g["device_type"].as_str().unwrap_or(""),
+            f(&i["gpu_setup"]) * 1e3, f(&g["upload_seconds"]) * 1e3, f(&g["render_gpu_seconds"]) * 1e3,
+            f(&g["mrays_per_gpu_second"]), b(&gm["asset_bytes"]), b(&gm["instance_bytes"]), b(&gm["image_bytes"])
+        );
+    }
     for a in s["assets"].as_array().into_iter().flatten() {
         println!(
             "  asset       {} ({} triangles, n {}, depth {}): file {}, resident {}, {} instances, bake {:.1} ms, open {:.2} ms",
@@ -503,6 +612,36 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             .then(|| bake_global(&scene, frame, global_params(args)))
             .transpose()?;
         let world = World::new(&scene, mode, args.tlas_kind(), frame, global)?;
+        if let Some(device) = gpu_device(args.backend, mode)? {
+            // One batch of the rays up to the first bad line, answered as
+            // the CPU answers them; then that line's error.
+            let mut batch = Vec::new();
+            let bad = for_each_ray(stdin, [0.0; 3], |lineno, ray| {
+                ray.check()
+                    .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
+                batch.push(RayRecord {
+                    origin: ray.origin.into(),
+                    tmin: ray.tmin,
+                    dir: ray.dir.into(),
+                    tmax: ray.tmax,
+                });
+                Ok(())
+            });
+            let mut g = GpuScene::new(device, &world)?;
+            let (hits, _) = g.trace(&batch, any_hit.then_some(Shadow::Exact))?;
+            for h in hits {
+                if any_hit {
+                    writeln!(out, "{}", if h.instance == 1 { "hit" } else { "miss" })?;
+                } else if h.instance == linespace::gpu::layout::NO_HIT {
+                    writeln!(out, "miss")?;
+                } else {
+                    writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?;
+                }
+            }
+            report_validation(&g);
+            out.flush()?;
+            return bad;
+        }
         for_each_ray(stdin, [0.0; 3], |lineno, ray| {
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {
@@ -522,6 +661,9 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             Ok(())
         })?;
     } else {
+        if args.backend == BackendArg::Vulkan {
+            bail!("--backend vulkan answers queries against scenes (.ron, .gltf, .glb); wrap the asset in a scene");
+        }
         let asset = Asset::open(target)?;
         let view = asset.view();
         let accel = match accel {

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# One prepared check for a machine with a real GPU: build, the GPU == CPU
+# tests on that GPU, and the CPU-beside-GPU table of the benchmark scenes at
+# full HD. Set CARGO_NET_OFFLINE=true where the registries are unreachable
+# (the build then needs a filled cargo cache or a carried target folder).
+# WIDTH, HEIGHT and REPEAT override the table's frame size and repeats.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if command -v vulkaninfo >/dev/null; then
+    vulkaninfo --summary 2>/dev/null | sed -n '/^Devices:/,$p' | grep -E "deviceName|deviceType|apiVersion|driverInfo" || true
+fi
+if ! ls /usr/share/vulkan/explicit_layer.d/*alidation* >/dev/null 2>&1; then
+    echo "the Khronos validation layer is not installed: the GPU tests run without it"
+    export LINESPACE_VK_VALIDATION=0
+fi
+cargo build --release --tests --benches
+cargo test --release --test gpu
+cargo bench --bench backends -- --width "${WIDTH:-1920}" --height "${HEIGHT:-1080}" --repeat "${REPEAT:-5}"
