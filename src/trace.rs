@@ -192,9 +192,12 @@ struct Frame {
     t_end: f32,
 }
 
+/// Size of the ring of recently tested triangles (a power of two).
+pub(crate) const MAILBOX: usize = 8;
+
 /// The last triangles a ray tested (a small ring; `u32::MAX` is empty).
 struct Mailbox {
-    ids: [u32; 8],
+    ids: [u32; MAILBOX],
     next: usize,
 }
 
@@ -205,7 +208,7 @@ impl Mailbox {
         if self.ids.contains(&prim) {
             return true;
         }
-        self.ids[self.next & 7] = prim;
+        self.ids[self.next & (MAILBOX - 1)] = prim;
         self.next += 1;
         false
     }
@@ -498,7 +501,7 @@ impl<'a> Tracer<'a> {
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
         let mut mail = Mailbox {
-            ids: [u32::MAX; 8],
+            ids: [u32::MAX; MAILBOX],
             next: 0,
         };
         let nn = n as i32;

@@ -346,7 +346,7 @@ pub fn glsl() -> String {
         ("SHADOW_NONE", SHADOW_NONE),
         ("SHADOW_BLOCKED", SHADOW_BLOCKED),
         ("SHADOW_LIT", SHADOW_LIT),
-        ("MAILBOX", 8),
+        ("MAILBOX", crate::trace::MAILBOX as u32),
     ];
     for (name, v) in uints {
         writeln!(s, "const uint {name} = {v}u;").unwrap();

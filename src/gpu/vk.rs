@@ -1213,6 +1213,30 @@ mod tests {
         assert_quiet(&ctx);
     }
 
+    /// Buffers are reached by address, not through descriptors, so one
+    /// larger than a device's `maxStorageBufferRange` (128 MiB on lavapipe,
+    /// as on many GPUs) works: the last items of a 160 MiB buffer.
+    #[test]
+    fn buffers_beyond_the_storage_range_limit() {
+        let Some(ctx) = context() else { return };
+        let n: u32 = 40 << 20;
+        let bytes: Vec<u8> = (0..n).flat_map(|i| i.to_le_bytes()).collect();
+        let src = ctx.upload("large input", &bytes).unwrap();
+        let dst = ctx.storage("large output", bytes.len() as u64).unwrap();
+        let kernel = selftest(&ctx);
+        let base = n - 1000;
+        let run = [Dispatch {
+            push: push(&src, &dst, base, n),
+            groups: [1000u32.div_ceil(64), 1, 1],
+        }];
+        ctx.run(&kernel, &run).unwrap();
+        let out = words(&ctx.read(&dst).unwrap());
+        for i in base..n {
+            assert_eq!(out[i as usize], 2 * i + 1, "item {i}");
+        }
+        assert_quiet(&ctx);
+    }
+
     #[test]
     fn write_then_read() {
         let Some(ctx) = context() else { return };
