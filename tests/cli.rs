@@ -127,6 +127,25 @@ fn bake_info_verify_and_rays() {
     let any: Vec<bool> = text(&o.stdout).lines().map(|l| l == "hit").collect();
     let closest: Vec<bool> = answers[0].lines().map(|l| l != "miss").collect();
     assert_eq!(any, closest);
+    // The Vulkan backend answers an asset's queries the same way.
+    for extra in [&[][..], &["--any-hit"][..]] {
+        let mut args = vec!["rays", out.to_str().unwrap(), "--backend", "vulkan"];
+        args.extend_from_slice(extra);
+        let o = run(LSRENDER, &args, &rays);
+        if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
+            eprintln!("skipped the Vulkan backend: {}", text(&o.stderr));
+            break;
+        }
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let want = if extra.is_empty() {
+            answers[0].clone()
+        } else {
+            any.iter()
+                .map(|&h| if h { "hit\n" } else { "miss\n" })
+                .collect()
+        };
+        assert_eq!(text(&o.stdout), want, "{extra:?}");
+    }
 }
 
 #[test]

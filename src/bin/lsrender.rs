@@ -613,34 +613,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             .transpose()?;
         let world = World::new(&scene, mode, args.tlas_kind(), frame, global)?;
         if let Some(device) = gpu_device(args.backend, mode)? {
-            // One batch of the rays up to the first bad line, answered as
-            // the CPU answers them; then that line's error.
-            let mut batch = Vec::new();
-            let bad = for_each_ray(stdin, [0.0; 3], |lineno, ray| {
-                ray.check()
-                    .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
-                batch.push(RayRecord {
-                    origin: ray.origin.into(),
-                    tmin: ray.tmin,
-                    dir: ray.dir.into(),
-                    tmax: ray.tmax,
-                });
-                Ok(())
-            });
-            let mut g = GpuScene::new(device, &world)?;
-            let (hits, _) = g.trace(&batch, any_hit.then_some(Shadow::Exact))?;
-            for h in hits {
-                if any_hit {
-                    writeln!(out, "{}", if h.instance == 1 { "hit" } else { "miss" })?;
-                } else if h.instance == linespace::gpu::layout::NO_HIT {
-                    writeln!(out, "miss")?;
-                } else {
-                    writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?;
-                }
-            }
-            report_validation(&g);
-            out.flush()?;
-            return bad;
+            return gpu_rays(device, &world, stdin, &mut out, any_hit, [0.0; 3], true);
         }
         for_each_ray(stdin, [0.0; 3], |lineno, ray| {
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
@@ -661,10 +634,20 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             Ok(())
         })?;
     } else {
-        if args.backend == BackendArg::Vulkan {
-            bail!("--backend vulkan answers queries against scenes (.ron, .gltf, .glb); wrap the asset in a scene");
-        }
         let asset = Asset::open(target)?;
+        let offset = asset.view().header.frame_offset;
+        let device = match accel {
+            AccelArg::Local => gpu_device(args.backend, Mode::Local)?,
+            _ if args.backend == BackendArg::Vulkan => {
+                bail!("--backend vulkan traces --accel local only")
+            }
+            _ => None,
+        };
+        if let Some(device) = device {
+            let scene = Scene::of_asset(target, asset);
+            let world = World::new(&scene, Mode::Local, args.tlas_kind(), 0.0, None)?;
+            return gpu_rays(device, &world, stdin, &mut out, any_hit, offset, false);
+        }
         let view = asset.view();
         let accel = match accel {
             AccelArg::Local => Accel::LineSpace,
@@ -673,7 +656,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             AccelArg::Global => bail!("--accel global applies to scenes, not a single asset"),
         };
         let tracer = Tracer::new(view, accel);
-        for_each_ray(stdin, view.header.frame_offset, |lineno, ray| {
+        for_each_ray(stdin, offset, |lineno, ray| {
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {
                 let hit = tracer.any_hit(&ray).map_err(at)?;
@@ -689,6 +672,49 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
     }
     out.flush()?;
     Ok(())
+}
+
+/// Ray queries on the GPU, answered as the CPU answers them: one batch of
+/// the rays up to the first bad line, then that line's error. `offset` is
+/// subtracted from origins (an asset's frame offset); answers name the
+/// instance only `for_scene`.
+fn gpu_rays(
+    device: Device,
+    world: &World,
+    stdin: impl BufRead,
+    out: &mut impl Write,
+    any_hit: bool,
+    offset: [f64; 3],
+    for_scene: bool,
+) -> Result<()> {
+    let mut batch = Vec::new();
+    let bad = for_each_ray(stdin, offset, |lineno, ray| {
+        ray.check()
+            .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
+        batch.push(RayRecord {
+            origin: ray.origin.into(),
+            tmin: ray.tmin,
+            dir: ray.dir.into(),
+            tmax: ray.tmax,
+        });
+        Ok(())
+    });
+    let mut g = GpuScene::new(device, world)?;
+    let (hits, _) = g.trace(&batch, any_hit.then_some(Shadow::Exact))?;
+    for h in hits {
+        if any_hit {
+            writeln!(out, "{}", if h.instance == 1 { "hit" } else { "miss" })?;
+        } else if h.instance == linespace::gpu::layout::NO_HIT {
+            writeln!(out, "miss")?;
+        } else if for_scene {
+            writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?;
+        } else {
+            writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?;
+        }
+    }
+    report_validation(&g);
+    out.flush()?;
+    bad
 }
 
 /// Parses each stdin line as a ray (origins shifted by `offset`) and hands it on.

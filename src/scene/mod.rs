@@ -107,6 +107,51 @@ pub struct LoadOptions {
 }
 
 impl Scene {
+    /// A scene of one instance of `asset` whose world is the asset's own
+    /// frame (source coordinates less the header's `frame_offset`, exactly:
+    /// the instance transform cancels the offset), without lights: for ray
+    /// queries shifted into that frame, as the asset's CPU queries are.
+    pub fn of_asset(path: &Path, asset: Asset) -> Scene {
+        let offset = DVec3::from(asset.view().header.frame_offset);
+        let name = path
+            .file_stem()
+            .map_or("asset".into(), |s| s.to_string_lossy().into_owned());
+        Scene {
+            path: path.to_owned(),
+            camera: Camera {
+                eye: Vec3::Z,
+                target: Vec3::ZERO,
+                up: Vec3::Y,
+                fov: 45.0,
+                width: 1,
+                height: 1,
+            },
+            output: PathBuf::new(),
+            background: Vec3::ZERO,
+            ambient: 0.0,
+            frames: 1,
+            lights: Vec::new(),
+            materials: vec![Vec3::splat(0.8)],
+            assets: vec![SceneAsset {
+                name,
+                asset,
+                origin: cache::Origin {
+                    path: path.to_owned(),
+                    bake_seconds: 0.0,
+                    check_seconds: 0.0,
+                    open_seconds: 0.0,
+                },
+            }],
+            instances: vec![Instance {
+                asset: 0,
+                material: 0,
+                transform: DAffine3::from_translation(-offset),
+                animation: None,
+            }],
+            times: LoadTimes::default(),
+        }
+    }
+
     /// Reads a scene file (RON, or glTF/GLB) and opens (baking where needed)
     /// the assets it uses.
     pub fn load(path: &Path, opts: &LoadOptions, on_bake: &mut dyn FnMut(&str)) -> Result<Scene> {
