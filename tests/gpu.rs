@@ -341,3 +341,93 @@ fn gpu_ray_queries_match_the_cpu() {
         dev = g.into_device();
     }
 }
+
+/// The CPU traversal tests' ray suite (tests/traversal.rs) against single
+/// assets, on the GPU: the same closest hits, bit for bit, and any-hit
+/// answers, on real meshes at extreme scales and offsets.
+#[test]
+fn gpu_asset_queries_match_the_cpu_on_the_traversal_suite() {
+    let Some(mut dev) = device() else { return };
+    let (Some(teapot), Some(bunny)) = (
+        common::real_mesh("teapot.obj"),
+        common::real_mesh("stanford-bunny.obj"),
+    ) else {
+        return;
+    };
+    let cases = [
+        ("bunny n6 d3", common::bake_mesh(&bunny, 6, 3), 1),
+        ("teapot n2 d6", common::bake_mesh(&teapot, 2, 6), 5),
+        (
+            "teapot x1e-4",
+            common::bake_mesh(&common::scaled(&teapot, 1e-4, Vec3::ZERO), 6, 3),
+            6,
+        ),
+        (
+            "teapot x1e5",
+            common::bake_mesh(&common::scaled(&teapot, 1e5, Vec3::ZERO), 6, 3),
+            7,
+        ),
+        (
+            "teapot +1e4",
+            common::bake_mesh(
+                &common::scaled(&teapot, 1.0, Vec3::new(1e4, 2e4, -1e4)),
+                6,
+                3,
+            ),
+            11,
+        ),
+    ];
+    for (name, asset, seed) in cases {
+        let suite = common::ray_suite(&asset, 300, seed);
+        let scene = Scene::of_asset(Path::new(name), asset);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let tracer = linespace::trace::Tracer::new(
+            scene.assets[0].asset.view(),
+            linespace::trace::Accel::LineSpace,
+        );
+        let rays: Vec<RayRecord> = suite
+            .iter()
+            .map(|(_, r)| RayRecord {
+                origin: r.origin.into(),
+                tmin: r.tmin,
+                dir: r.dir.into(),
+                tmax: r.tmax,
+            })
+            .collect();
+        let mut g = GpuScene::new(dev, &world).unwrap();
+        let (hits, _) = g.trace(&rays, None).unwrap();
+        let (any, _) = g.trace(&rays, Some(Shadow::Exact)).unwrap();
+        let mut found = 0;
+        for (((kind, r), h), a) in suite.iter().zip(&hits).zip(&any) {
+            let cpu = match tracer.closest_hit(r) {
+                Err(_) => HitRecord {
+                    instance: NO_HIT,
+                    prim: BAD_RAY,
+                    ..HitRecord::default()
+                },
+                Ok(None) => HitRecord {
+                    t: f32::INFINITY,
+                    instance: NO_HIT,
+                    prim: NO_HIT,
+                    u: 0.0,
+                    v: 0.0,
+                },
+                Ok(Some(x)) => HitRecord {
+                    t: x.t,
+                    instance: 0,
+                    prim: x.prim,
+                    u: x.u,
+                    v: x.v,
+                },
+            };
+            found += (cpu.instance == 0) as usize;
+            assert_eq!(cpu, *h, "{name} {kind}: {r:?}");
+            if let Ok(b) = tracer.any_hit(r) {
+                assert_eq!(a.instance, b as u32, "{name} {kind} any hit: {r:?}");
+            }
+        }
+        assert!(found > suite.len() / 4, "{name}: only {found} hits");
+        assert_no_messages(&g);
+        dev = g.into_device();
+    }
+}
