@@ -88,28 +88,11 @@ fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
     );
 }
 
-fn scene_files() -> Vec<PathBuf> {
-    let mut v = Vec::new();
-    let mut dirs = vec![PathBuf::from(ROOT).join("scenes")];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                dirs.push(p);
-            } else if p.extension().is_some_and(|e| e == "ron") {
-                v.push(p);
-            }
-        }
-    }
-    v.sort();
-    v
-}
-
 #[test]
 fn gpu_renders_match_the_cpu_on_every_scene() {
     let Some(dev) = device() else { return };
     let mut dev = Some(dev);
-    for f in scene_files() {
+    for f in common::scene_files() {
         let needs_data = std::fs::read_to_string(&f)
             .unwrap()
             .contains("shared/data/");
@@ -269,10 +252,12 @@ fn adversarial_rays(world: &World, rng: &mut common::Rng) -> Vec<RayRecord> {
     rays
 }
 
-/// The CPU's answer in the GPU's record.
-fn cpu_closest(world: &World, r: &RayRecord) -> HitRecord {
-    let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
-    match world.closest_hit(o, d, r.tmin, r.tmax) {
+/// A hit as `(t, instance, prim, u, v)`.
+type Answer = (f32, u32, u32, f32, f32);
+
+/// A CPU answer as the GPU's record.
+fn record<E>(answer: Result<Option<Answer>, E>) -> HitRecord {
+    match answer {
         Err(_) => HitRecord {
             instance: NO_HIT,
             prim: BAD_RAY,
@@ -285,14 +270,24 @@ fn cpu_closest(world: &World, r: &RayRecord) -> HitRecord {
             u: 0.0,
             v: 0.0,
         },
-        Ok(Some(s)) => HitRecord {
-            t: s.t,
-            instance: s.instance,
-            prim: s.prim,
-            u: s.u,
-            v: s.v,
+        Ok(Some((t, instance, prim, u, v))) => HitRecord {
+            t,
+            instance,
+            prim,
+            u,
+            v,
         },
     }
+}
+
+/// The CPU world's closest hit in the GPU's record.
+fn cpu_closest(world: &World, r: &RayRecord) -> HitRecord {
+    let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+    record(
+        world
+            .closest_hit(o, d, r.tmin, r.tmax)
+            .map(|h| h.map(|s| (s.t, s.instance, s.prim, s.u, s.v))),
+    )
 }
 
 #[test]
@@ -399,27 +394,11 @@ fn gpu_asset_queries_match_the_cpu_on_the_traversal_suite() {
         let (any, _) = g.trace(&rays, Some(Shadow::Exact)).unwrap();
         let mut found = 0;
         for (((kind, r), h), a) in suite.iter().zip(&hits).zip(&any) {
-            let cpu = match tracer.closest_hit(r) {
-                Err(_) => HitRecord {
-                    instance: NO_HIT,
-                    prim: BAD_RAY,
-                    ..HitRecord::default()
-                },
-                Ok(None) => HitRecord {
-                    t: f32::INFINITY,
-                    instance: NO_HIT,
-                    prim: NO_HIT,
-                    u: 0.0,
-                    v: 0.0,
-                },
-                Ok(Some(x)) => HitRecord {
-                    t: x.t,
-                    instance: 0,
-                    prim: x.prim,
-                    u: x.u,
-                    v: x.v,
-                },
-            };
+            let cpu = record(
+                tracer
+                    .closest_hit(r)
+                    .map(|h| h.map(|x| (x.t, 0, x.prim, x.u, x.v))),
+            );
             found += (cpu.instance == 0) as usize;
             assert_eq!(cpu, *h, "{name} {kind}: {r:?}");
             if let Ok(b) = tracer.any_hit(r) {

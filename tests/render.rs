@@ -53,26 +53,9 @@ fn needs_shared_data(path: &Path) -> bool {
         .contains("shared/data/")
 }
 
-fn scene_files() -> Vec<PathBuf> {
-    let mut v = Vec::new();
-    let mut dirs = vec![PathBuf::from(ROOT).join("scenes")];
-    while let Some(d) = dirs.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                dirs.push(p);
-            } else if p.extension().is_some_and(|e| e == "ron") {
-                v.push(p);
-            }
-        }
-    }
-    v.sort();
-    v
-}
-
 #[test]
 fn every_scene_renders() {
-    let files = scene_files();
+    let files = common::scene_files();
     assert!(files.iter().any(|f| f.ends_with("default.ron")));
     for f in files {
         if needs_shared_data(&f) && common::data_dir(&format!("scene {}", f.display())).is_none() {

@@ -336,6 +336,27 @@ impl GpuScene {
         Ok(())
     }
 
+    /// Dispatches covering items (rays, or rows of pixels) `0..total` in
+    /// chunks of at most `chunk`, each with `groups(items)` workgroups.
+    fn dispatches(
+        &self,
+        mode: u32,
+        total: u32,
+        chunk: u32,
+        groups: impl Fn(u32) -> [u32; 3],
+    ) -> Vec<Dispatch> {
+        (0..total)
+            .step_by(chunk as usize)
+            .map(|base| {
+                let n = chunk.min(total - base);
+                Dispatch {
+                    push: self.push(mode, base, n),
+                    groups: groups(n),
+                }
+            })
+            .collect()
+    }
+
     fn push(&self, mode: u32, base: u32, count: u32) -> Vec<u8> {
         bytemuck::bytes_of(&Push {
             params: self.params.address(),
@@ -385,16 +406,7 @@ impl GpuScene {
             );
         }
         let rows = (max[1].min(1 << 16) * GROUP).min(h);
-        let dispatches: Vec<Dispatch> = (0..h)
-            .step_by(rows as usize)
-            .map(|y| {
-                let count = rows.min(h - y);
-                Dispatch {
-                    push: self.push(MODE_RENDER, y, count),
-                    groups: [gx, count.div_ceil(GROUP), 1],
-                }
-            })
-            .collect();
+        let dispatches = self.dispatches(MODE_RENDER, h, rows, |n| [gx, n.div_ceil(GROUP), 1]);
         let gpu_seconds = self.device.ctx.run(&self.device.kernel, &dispatches)?;
         let color: Vec<[f32; 4]> = read_vec(&self.device.ctx, &self.outputs[0], px as usize)?;
         let hits: Vec<[u32; 2]> = read_vec(&self.device.ctx, &self.outputs[1], px as usize)?;
@@ -447,16 +459,7 @@ impl GpuScene {
         } else {
             MODE_CLOSEST
         };
-        let dispatches: Vec<Dispatch> = (0..count)
-            .step_by(chunk as usize)
-            .map(|base| {
-                let n = chunk.min(count - base);
-                Dispatch {
-                    push: self.push(mode, base, n),
-                    groups: [n.div_ceil(per_group), 1, 1],
-                }
-            })
-            .collect();
+        let dispatches = self.dispatches(mode, count, chunk, |n| [n.div_ceil(per_group), 1, 1]);
         let gpu_seconds = self.device.ctx.run(&self.device.kernel, &dispatches)?;
         let hits = read_vec(&self.device.ctx, &self.outputs[0], rays.len())?;
         Ok((hits, gpu_seconds))

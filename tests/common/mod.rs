@@ -221,3 +221,21 @@ pub fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str
     }
     out
 }
+
+/// Every scene file under `scenes/`, sorted.
+pub fn scene_files() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    let mut dirs = vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes")];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|e| e == "ron") {
+                v.push(p);
+            }
+        }
+    }
+    v.sort();
+    v
+}
