@@ -69,7 +69,9 @@ pub fn shaft_ends(n: u32, s: usize) -> (usize, usize, usize, usize) {
 /// The two in-face axes of a face on axis `a`.
 #[inline(always)]
 pub const fn face_axes(a: usize) -> (usize, usize) {
-    ((a + 1) % 3, (a + 2) % 3)
+    // A table, not `% 3`: this is on the tracer's per-cell path.
+    const AXES: [(usize, usize); 3] = [(1, 2), (2, 0), (0, 1)];
+    AXES[a]
 }
 
 /// Patch index of a point on a face of axis `a`, given by its coordinates in
@@ -87,13 +89,15 @@ pub fn patch_of(n: u32, a: usize, coord: impl Fn(usize) -> f32, margin: f32) -> 
 
 #[inline(always)]
 fn cell_coord(n: u32, x: f32, margin: f32) -> Option<usize> {
-    // Negative (and NaN) coordinates fail here, so truncation below is floor.
-    if !(x >= 0.0) {
+    // Negative, NaN and out-of-face coordinates fail here, so truncation
+    // below is floor.
+    if !(x >= 0.0 && x < n as f32) {
         return None;
     }
-    let i = x as u32;
+    // SAFETY: 0 <= x < n <= 16, so the truncation fits a u32.
+    let i = unsafe { x.to_int_unchecked::<u32>() };
     let f = x - i as f32;
-    if f >= margin && f <= 1.0 - margin && i < n {
+    if f >= margin && f <= 1.0 - margin {
         Some(i as usize)
     } else {
         None

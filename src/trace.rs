@@ -600,9 +600,12 @@ impl<'a> Tracer<'a> {
         t_start: f32,
         t_end: f32,
     ) -> Frame {
-        let last = self.n as i32 - 1;
+        let last = (self.n - 1) as f32;
         let idx: [i32; 3] = std::array::from_fn(|k| {
-            (((t_start - base[k]) * w.inv_scale[level][k]) as i32).clamp(0, last)
+            let x = (t_start - base[k]) * w.inv_scale[level][k];
+            let x = if x >= 0.0 { x.min(last) } else { 0.0 };
+            // SAFETY: 0 <= x <= n - 1 (NaN became 0), so it fits an i32.
+            unsafe { x.to_int_unchecked::<i32>() }
         });
         let sc = &w.scale[level];
         Frame {
