@@ -410,3 +410,17 @@ fn gpu_asset_queries_match_the_cpu_on_the_traversal_suite() {
         dev = g.into_device();
     }
 }
+
+/// A frame of more than 2^20 pixels is traced in several submissions (each
+/// bounded by the timeout) and still equals the CPU's.
+#[test]
+fn gpu_frames_of_several_submissions_match_the_cpu() {
+    let Some(dev) = device() else { return };
+    let scene = scene("default.ron", 1100, 960).unwrap();
+    let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let mut g = GpuScene::new(dev, &world).unwrap();
+    let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
+    let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
+    compare("default 1100x960", &cpu, &gpu.frame);
+    assert_no_messages(&g);
+}

@@ -27,6 +27,10 @@ use vk::{Buffer, Context, Dispatch, GpuError, Kernel};
 /// `tools/build-shaders.sh` (a test fails when it is stale).
 const TRACE_SPV: &[u8] = include_bytes!("../../shaders/trace.spv");
 
+/// Pixels or rays per submission: small enough that a slow device finishes
+/// each well within the context's timeout, large enough to fill a big GPU.
+const SUBMIT_ITEMS: u32 = 1 << 20;
+
 /// Device memory held, by what it holds.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GpuMemory {
@@ -336,6 +340,19 @@ impl GpuScene {
         Ok(())
     }
 
+    /// Runs each dispatch as its own submission, so the timeout bounds one
+    /// chunk of work rather than a whole frame; returns the summed GPU time.
+    fn run(&self, dispatches: &[Dispatch]) -> Result<f64> {
+        let mut seconds = 0.0;
+        for d in dispatches {
+            seconds += self
+                .device
+                .ctx
+                .run(&self.device.kernel, std::slice::from_ref(d))?;
+        }
+        Ok(seconds)
+    }
+
     /// Dispatches covering items (rays, or rows of pixels) `0..total` in
     /// chunks of at most `chunk`, each with `groups(items)` workgroups.
     fn dispatches(
@@ -405,9 +422,11 @@ impl GpuScene {
                 max[0]
             );
         }
-        let rows = (max[1].min(1 << 16) * GROUP).min(h);
+        let rows = (max[1].min(1 << 16) * GROUP)
+            .min((SUBMIT_ITEMS / w).max(1))
+            .min(h);
         let dispatches = self.dispatches(MODE_RENDER, h, rows, |n| [gx, n.div_ceil(GROUP), 1]);
-        let gpu_seconds = self.device.ctx.run(&self.device.kernel, &dispatches)?;
+        let gpu_seconds = self.run(&dispatches)?;
         let color: Vec<[f32; 4]> = read_vec(&self.device.ctx, &self.outputs[0], px as usize)?;
         let hits: Vec<[u32; 2]> = read_vec(&self.device.ctx, &self.outputs[1], px as usize)?;
         let shadow_words: Vec<u32> =
@@ -453,14 +472,15 @@ impl GpuScene {
             .ctx
             .write(&self.params, 0, bytemuck::bytes_of(&p))?;
         let per_group = GROUP * GROUP;
-        let chunk = self.device.ctx.max_workgroups()[0].min(1 << 16) * per_group;
+        let chunk =
+            (self.device.ctx.max_workgroups()[0].min(1 << 16) * per_group).min(SUBMIT_ITEMS);
         let mode = if occlusion.is_some() {
             MODE_OCCLUDED
         } else {
             MODE_CLOSEST
         };
         let dispatches = self.dispatches(mode, count, chunk, |n| [n.div_ceil(per_group), 1, 1]);
-        let gpu_seconds = self.device.ctx.run(&self.device.kernel, &dispatches)?;
+        let gpu_seconds = self.run(&dispatches)?;
         let hits = read_vec(&self.device.ctx, &self.outputs[0], rays.len())?;
         Ok((hits, gpu_seconds))
     }
