@@ -386,4 +386,17 @@ fn backend_without_a_device() {
         text(&o.stderr)
     );
     assert!(out.exists());
+    // `auto` with the devices this machine has: a GPU, or the CPU (a CPU
+    // Vulkan driver such as lavapipe does not count).
+    let stats = dir.path().join("s.json");
+    let mut a = args("auto");
+    a.extend(["--stats-json".into(), stats.to_str().unwrap().into()]);
+    let o = Command::new(LSRENDER).args(a).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    match j["backend"].as_str() {
+        Some("vulkan") => assert_ne!(j["gpu"]["device_type"], "cpu"),
+        Some("cpu") => assert!(j["gpu"].is_null()),
+        other => panic!("backend {other:?}"),
+    }
 }

@@ -116,8 +116,9 @@ struct SceneArgs {
     #[arg(long, value_enum, default_value_t = TlasArg::Bvh)]
     tlas: TlasArg,
     /// Where rays are traced: the CPU, the Vulkan compute backend (exit status
-    /// 3 when no Vulkan device can run it), or Vulkan where available, else
-    /// the CPU (saying so). The GPU traces `--accel local` only.
+    /// 3 when no Vulkan device can run it), or a Vulkan GPU where there is
+    /// one, else the CPU (saying why; a CPU Vulkan driver such as lavapipe
+    /// counts as none). The GPU traces `--accel local` only.
     /// `LINESPACE_VK_VALIDATION=1` turns the Khronos validation layer on;
     /// `LINESPACE_VK_DEVICE=NAME` picks a device by name.
     #[arg(long, value_enum, default_value_t = BackendArg::Cpu)]
@@ -174,6 +175,14 @@ fn gpu_device(backend: BackendArg, mode: Mode) -> Result<Option<Device>> {
         validation: std::env::var_os("LINESPACE_VK_VALIDATION").is_some_and(|v| v == "1"),
     };
     match Device::new(&opts) {
+        Ok(d) if backend == BackendArg::Auto && d.context().device_type() == "cpu" => {
+            eprintln!(
+                "lsrender: --backend auto: the Vulkan device {} is a CPU driver, slower than \
+                 the CPU backend; using the CPU",
+                d.context().device_name()
+            );
+            Ok(None)
+        }
         Ok(d) => Ok(Some(d)),
         Err(e) if backend == BackendArg::Auto => {
             eprintln!("lsrender: --backend auto: {e}; using the CPU");
