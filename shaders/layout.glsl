@@ -32,6 +32,10 @@ struct OccWord {
     uint rank;
 }; // 8 bytes
 
+struct Triangle {
+    float v[9];
+}; // 36 bytes
+
 struct TlasNode {
     float bmin[3];
     uint a;
@@ -46,21 +50,20 @@ struct Placed {
 }; // 72 bytes
 
 struct AssetRecord {
-    uint64_t words;
+    uint64_t children;
+    uint64_t occupancy;
+    uint64_t shafts;
+    uint64_t leaf_offsets;
+    uint64_t leaf_tris;
+    uint64_t triangles;
     uint64_t solid;
-    uint children;
-    uint occupancy;
-    uint shafts;
-    uint leaf_offsets;
-    uint leaf_tris;
-    uint triangles;
     uint n;
     uint depth;
     uint occupancy_words;
     uint shaft_words;
     float root_min[3];
     float root_size;
-}; // 72 bytes
+}; // 88 bytes
 
 struct InstanceRecord {
     uint asset;

@@ -21,6 +21,8 @@
 layout(local_size_x = GROUP, local_size_y = GROUP, local_size_z = 1) in;
 
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer Words { uint w[]; };
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer OccList { OccWord o[]; };
+layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer TriList { Triangle t[]; };
 layout(buffer_reference, std430, buffer_reference_align = 8) readonly buffer AssetList { AssetRecord a[]; };
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer PlacedList { Placed p[]; };
 layout(buffer_reference, std430, buffer_reference_align = 8) readonly buffer Doubles { double d[]; };
@@ -146,15 +148,15 @@ Prep prepare(vec3 origin, vec3 dir) {
 float to_internal_t(Prep p, float t) { return narrow(double(t) * pow2d(p.e)); }
 float to_user_t(Prep p, float t) { return narrow(double(t) * pow2d(-p.e)); }
 
-float vtx(Words wd, uint tri, uint i, int k) { return uintBitsToFloat(wd.w[tri + 3u * i + uint(k)]); }
+float vtx(TriList tl, uint prim, uint i, int k) { return tl.t[prim].v[3u * i + uint(k)]; }
 
-bool intersect(Prep p, Words wd, uint tri, float tmin, float tmax,
+bool intersect(Prep p, TriList tris, uint prim, float tmin, float tmax,
                out float t, out float bu, out float bv) {
     vec3 o = p.o;
     float ox = o[p.kx], oy = o[p.ky], oz = o[p.kz];
-    precise vec3 A = vec3(vtx(wd, tri, 0u, p.kx) - ox, vtx(wd, tri, 0u, p.ky) - oy, vtx(wd, tri, 0u, p.kz) - oz);
-    precise vec3 B = vec3(vtx(wd, tri, 1u, p.kx) - ox, vtx(wd, tri, 1u, p.ky) - oy, vtx(wd, tri, 1u, p.kz) - oz);
-    precise vec3 C = vec3(vtx(wd, tri, 2u, p.kx) - ox, vtx(wd, tri, 2u, p.ky) - oy, vtx(wd, tri, 2u, p.kz) - oz);
+    precise vec3 A = vec3(vtx(tris, prim, 0u, p.kx) - ox, vtx(tris, prim, 0u, p.ky) - oy, vtx(tris, prim, 0u, p.kz) - oz);
+    precise vec3 B = vec3(vtx(tris, prim, 1u, p.kx) - ox, vtx(tris, prim, 1u, p.ky) - oy, vtx(tris, prim, 1u, p.kz) - oz);
+    precise vec3 C = vec3(vtx(tris, prim, 2u, p.kx) - ox, vtx(tris, prim, 2u, p.ky) - oy, vtx(tris, prim, 2u, p.kz) - oz);
     precise float ax = A.x - p.sx * A.z;
     precise float ay = A.y - p.sy * A.z;
     precise float bx = B.x - p.sx * B.z;
@@ -321,11 +323,13 @@ bool rebase(vec3 origin, vec3 dir, vec3 root_min, float root_size, out vec3 o_ou
 }
 
 // Tests a leaf's triangles (closest; ties: lowest index); true ends an any-hit walk.
-bool leaf(AssetRecord A, Words wd, uint lf, Prep p, float tmin, float tmax, bool any,
+bool leaf(AssetRecord A, uint lf, Prep p, float tmin, float tmax, bool any,
           inout bool have, inout float bt, inout uint bprim, inout float bu, inout float bv) {
-    uint a = wd.w[A.leaf_offsets + lf], b = wd.w[A.leaf_offsets + lf + 1u];
+    Words offsets = Words(A.leaf_offsets), refs = Words(A.leaf_tris);
+    TriList tris = TriList(A.triangles);
+    uint a = offsets.w[lf], b = offsets.w[lf + 1u];
     for (uint k = a; k < b; k++) {
-        uint prim = wd.w[A.leaf_tris + k];
+        uint prim = refs.w[k];
         bool seen = false;
         for (uint m = 0u; m < MAILBOX; m++) {
             if (mail[m] == prim) seen = true;
@@ -335,7 +339,7 @@ bool leaf(AssetRecord A, Words wd, uint lf, Prep p, float tmin, float tmax, bool
         mail_next++;
         float tm = have ? bt : tmax;
         float t, u, v;
-        if (intersect(p, wd, A.triangles + 9u * prim, tmin, tm, t, u, v)) {
+        if (intersect(p, tris, prim, tmin, tm, t, u, v)) {
             if (any) {
                 have = true;
                 bt = t;
@@ -363,7 +367,8 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
     bprim = NO_HIT;
     bu = 0.0;
     bv = 0.0;
-    Words wd = Words(A.words);
+    Words children = Words(A.children), shafts = Words(A.shafts);
+    OccList occupancy = OccList(A.occupancy);
     uint n = A.n;
     float nf = float(n);
     vec3 dir = p.d;
@@ -423,7 +428,7 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
     precise float t_end = min(t_far, tmax_s + slack);
     if (!(t_start <= t_end)) return false;
     int root = shaft_at(A, 0u, base0, t_near, a_in, t_far, a_out);
-    if (root >= 0 && !bit_at(wd, A.shafts, uint(root))) return false;
+    if (root >= 0 && !bit_at(shafts, 0u, uint(root))) return false;
     precise float t_start_user = t_start + t_shift;
     if (t_start_user >= early.t
         && (early.level == 0u
@@ -454,14 +459,14 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
         stack_[sp].t_cur = t_exit;
         bool exhausted = uint(ni) >= n || t_exit > f_end;
         uint lin = uint(idx.x + nn * (idx.y + nn * idx.z));
-        uint ow = A.occupancy + 2u * (node * A.occupancy_words + (lin >> 5));
-        uint bits = wd.w[ow];
+        OccWord word = occupancy.o[node * A.occupancy_words + (lin >> 5)];
+        uint bits = word.bits;
         uint b = 1u << (lin & 31u);
         bool pushed = false;
         if ((bits & b) != 0u) {
-            uint child = wd.w[A.children + node] + wd.w[ow + 1u] + uint(bitCount(bits & (b - 1u)));
+            uint child = children.w[node] + word.rank + uint(bitCount(bits & (b - 1u)));
             if (sp + 1u == A.depth) {
-                if (leaf(A, wd, child, p, tmin, tmax, any, have, bt, bprim, bu, bv)) return true;
+                if (leaf(A, child, p, tmin, tmax, any, have, bt, bprim, bu, bv)) return true;
                 if (have) best_t = bt - t_shift;
             } else {
                 vec3 base = stack_[sp].base;
@@ -477,7 +482,7 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
                     }
                 }
                 int s = shaft_at(A, sp + 1u, cbase, c_near, c_in, t_exit, axis);
-                if (s < 0 || bit_at(wd, A.shafts + child * A.shaft_words, uint(s))) {
+                if (s < 0 || bit_at(shafts, child * A.shaft_words, uint(s))) {
                     if (sp + 1u >= early.level && t_in >= stop_t) {
                         bt = t_in + t_shift;
                         bprim = NO_HIT;
@@ -818,11 +823,11 @@ void shade_pixel(uint x, uint y) {
     // World::triangle and World::surface.
     InstanceRecord ir = InstanceList(P.instances).i[inst];
     AssetRecord A = AssetList(P.assets).a[ir.asset];
-    Words wd = Words(A.words);
-    uint tri = A.triangles + 9u * prim;
-    vec3 l0 = vec3(vtx(wd, tri, 0u, 0), vtx(wd, tri, 0u, 1), vtx(wd, tri, 0u, 2));
-    vec3 l1 = vec3(vtx(wd, tri, 1u, 0), vtx(wd, tri, 1u, 1), vtx(wd, tri, 1u, 2));
-    vec3 l2 = vec3(vtx(wd, tri, 2u, 0), vtx(wd, tri, 2u, 1), vtx(wd, tri, 2u, 2));
+    TriList tris = TriList(A.triangles);
+
+    vec3 l0 = vec3(vtx(tris, prim, 0u, 0), vtx(tris, prim, 0u, 1), vtx(tris, prim, 0u, 2));
+    vec3 l1 = vec3(vtx(tris, prim, 1u, 0), vtx(tris, prim, 1u, 1), vtx(tris, prim, 1u, 2));
+    vec3 l2 = vec3(vtx(tris, prim, 2u, 0), vtx(tris, prim, 2u, 1), vtx(tris, prim, 2u, 2));
     precise vec3 e1 = l1 - l0;
     precise vec3 e2 = l2 - l0;
     vec3 gn = cross3(e1, e2);

@@ -16,25 +16,26 @@ use crate::format::{OccWord, MAX_DEPTH};
 use crate::render::world::Placed;
 use crate::tlas::TlasNode;
 
-/// What the shader needs of one asset: where its file's bytes are on the
-/// device, where each section starts (in 4-byte words from the file's start)
-/// and the header's tree parameters.
+/// What the shader needs of one asset: the device address of each section
+/// of its `.lsb` file (uploaded byte for byte, so the sections are the
+/// file's own records) and the header's tree parameters.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 pub struct AssetRecord {
-    /// Device address of the whole `.lsb` file, uploaded byte for byte.
-    pub words: u64,
-    /// Device address of the asset's solid root shafts, or 0.
+    /// `u32` per inner node.
+    pub children: u64,
+    /// [`OccWord`]s, `occupancy_words` per inner node.
+    pub occupancy: u64,
+    /// `u32` words, `shaft_words` per inner node.
+    pub shafts: u64,
+    pub leaf_offsets: u64,
+    pub leaf_tris: u64,
+    /// `[f32; 9]` per source triangle (the shader's `Triangle`).
+    pub triangles: u64,
+    /// The asset's solid root shafts, or 0.
     pub solid: u64,
-    pub children: u32,
-    pub occupancy: u32,
-    pub shafts: u32,
-    pub leaf_offsets: u32,
-    pub leaf_tris: u32,
-    pub triangles: u32,
     pub n: u32,
     pub depth: u32,
-    /// Occupancy words ([`OccWord`]s) and line-space words per inner node.
     pub occupancy_words: u32,
     pub shaft_words: u32,
     pub root_min: [f32; 3],
@@ -204,6 +205,12 @@ fn records() -> Vec<Record> {
             OccWord,
             [("bits", "uint", 1, bits), ("rank", "uint", 1, rank)]
         ),
+        // The `.lsb` triangle record, `[f32; 9]`: vertex i's axis k at 3i + k.
+        Record {
+            name: "Triangle",
+            size: size_of::<[f32; 9]>(),
+            fields: vec![field("v", "float", 9, 0)],
+        },
         rec!(
             TlasNode,
             [
@@ -224,14 +231,13 @@ fn records() -> Vec<Record> {
         rec!(
             AssetRecord,
             [
-                ("words", "uint64_t", 1, words),
+                ("children", "uint64_t", 1, children),
+                ("occupancy", "uint64_t", 1, occupancy),
+                ("shafts", "uint64_t", 1, shafts),
+                ("leaf_offsets", "uint64_t", 1, leaf_offsets),
+                ("leaf_tris", "uint64_t", 1, leaf_tris),
+                ("triangles", "uint64_t", 1, triangles),
                 ("solid", "uint64_t", 1, solid),
-                ("children", "uint", 1, children),
-                ("occupancy", "uint", 1, occupancy),
-                ("shafts", "uint", 1, shafts),
-                ("leaf_offsets", "uint", 1, leaf_offsets),
-                ("leaf_tris", "uint", 1, leaf_tris),
-                ("triangles", "uint", 1, triangles),
                 ("n", "uint", 1, n),
                 ("depth", "uint", 1, depth),
                 ("occupancy_words", "uint", 1, occupancy_words),

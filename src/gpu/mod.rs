@@ -122,25 +122,25 @@ impl GpuScene {
                 .upload(&sa.name, bytes)
                 .with_context(|| format!("uploading asset {}", sa.name))?;
             let h = sa.asset.view().header;
-            let word = |k: usize| -> Result<u32> {
+            // Device address of section `k`; the shader reads 4-byte records.
+            let at = |k: usize| -> Result<u64> {
                 let off = h.sections[k].offset;
-                if off % 4 != 0 || off / 4 > u64::from(u32::MAX) {
+                if off % 4 != 0 {
                     bail!(
-                        "asset {}: section {k} at byte {off} is not word-addressable",
+                        "asset {}: section {k} at byte {off} is not 4-byte aligned",
                         sa.name
                     );
                 }
-                Ok((off / 4) as u32)
+                Ok(file.address() + off)
             };
             records.push(AssetRecord {
-                words: file.address(),
+                children: at(0)?,
+                occupancy: at(1)?,
+                shafts: at(2)?,
+                leaf_offsets: at(3)?,
+                leaf_tris: at(4)?,
+                triangles: at(5)?,
                 solid: 0,
-                children: word(0)?,
-                occupancy: word(1)?,
-                shafts: word(2)?,
-                leaf_offsets: word(3)?,
-                leaf_tris: word(4)?,
-                triangles: word(5)?,
                 n: h.n,
                 depth: h.depth,
                 occupancy_words: h.occupancy_words() as u32,
