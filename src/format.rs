@@ -309,6 +309,20 @@ impl Asset {
                 bytes.len() as u64 - end
             )));
         }
+        // Validation reads the index arrays: map their pages in one call each
+        // rather than a fault per 64 KiB (a hint; failure is harmless, and
+        // the line spaces and triangles stay unread).
+        #[cfg(target_os = "linux")]
+        if let Backing::Mapped(map) = &backing {
+            let s = &header.sections;
+            for (first, last) in [(0, 1), (3, 4)] {
+                let start = s[first].offset.min(end) as usize;
+                let stop = (s[last].offset.saturating_add(s[last].len)).min(end) as usize;
+                if stop > start {
+                    let _ = map.advise_range(memmap2::Advice::PopulateRead, start, stop - start);
+                }
+            }
+        }
         let asset = Asset { backing, header };
         {
             let archive = &asset.bytes()[off as usize..end as usize];
