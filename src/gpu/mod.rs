@@ -390,6 +390,10 @@ impl GpuScene {
         let (w, h) = (camera.width, camera.height);
         let px = u64::from(w) * u64::from(h);
         let nl = u64::from(self.light_count);
+        // The kernel indexes its outputs in 32-bit words.
+        if 4 * px.max(px * nl) > u64::from(u32::MAX) {
+            bail!("{w}x{h} pixels with {nl} lights is beyond the GPU backend's 2^32 output words");
+        }
         self.outputs(&[px * 16, px * 8, px * nl * 4])?;
         let cam = Pinhole::new(camera);
         let p = Params {
