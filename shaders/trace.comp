@@ -52,6 +52,8 @@ float narrow(double q) {
     return float(q);
 }
 
+vec3 narrow3(dvec3 v) { return vec3(narrow(v.x), narrow(v.y), narrow(v.z)); }
+
 float fdiv(float a, float b) {
     if (b == 0.0) {
         if (a == 0.0 || isnan(a)) return uintBitsToFloat(0x7fc00000u);
@@ -170,9 +172,9 @@ bool intersect(Prep p, TriList tris, uint prim, float tmin, float tmax,
         precise double ud = double(cx) * double(by) - double(cy) * double(bx);
         precise double vd = double(ax) * double(cy) - double(ay) * double(cx);
         precise double wd2 = double(bx) * double(ay) - double(by) * double(ax);
-        u = float(ud);
-        vv = float(vd);
-        w = float(wd2);
+        u = narrow(ud);
+        vv = narrow(vd);
+        w = narrow(wd2);
     }
     if ((u < 0.0 || vv < 0.0 || w < 0.0) && (u > 0.0 || vv > 0.0 || w > 0.0)) return false;
     precise float det = u + vv + w;
@@ -317,7 +319,7 @@ bool rebase(vec3 origin, vec3 dir, vec3 root_min, float root_size, out vec3 o_ou
         o = o2;
         t_total += tr;
     }
-    o_out = vec3(o);
+    o_out = narrow3(o);
     t_out = t_total;
     return true;
 }
@@ -575,8 +577,8 @@ bool local_ray(uint i, AssetRecord A, vec3 origin, vec3 dir, float tmin, float t
     if (!(t0 <= t1)) return false;
     precise double shift = max(t0 - max3d(hi - lo) / (max3d(abs(dd)) * 64.0lf), 0.0lf);
     precise dvec3 start = od + dd * shift;
-    lr.o = vec3(start);
-    lr.d = vec3(dd);
+    lr.o = narrow3(start);
+    lr.d = narrow3(dd);
     precise double lmin = max(double(tmin) * scale - shift, 0.0lf);
     precise double lmax = double(tmax2) * scale - shift;
     lr.tmin = narrow(lmin);
@@ -738,7 +740,9 @@ bool visit_any(uint i, vec3 origin, vec3 dir, float tmin, float tmax) {
     Early early = Early(0xffffffffu, INF, 0ul);
     if (P.shadow_kind == SHADOW_SHAFT) {
         float pw = 1.0;
-        for (uint l = 0u; l < P.shadow_level; l++) pw *= float(A.n);
+        // n^level, exact for the levels that can stop a walk (<= MAX_DEPTH);
+        // deeper levels never stop one, so their value does not matter.
+        for (uint l = 0u; l < min(P.shadow_level, MAX_DEPTH); l++) pw *= float(A.n);
         precise float et = fdiv(P.shadow_near * A.root_size, pw) * per_t;
         early = Early(P.shadow_level, et, 0ul);
     } else if (P.shadow_kind == SHADOW_SOLID) {
@@ -845,12 +849,12 @@ void shade_pixel(uint x, uint y) {
     dvec3 mz = dvec3(m.d[mb + 6u], m.d[mb + 7u], m.d[mb + 8u]);
     dvec3 mt = dvec3(m.d[mb + 9u], m.d[mb + 10u], m.d[mb + 11u]);
     precise dvec3 pw = mx * double(pl3.x) + my * double(pl3.y) + mz * double(pl3.z) + mt;
-    vec3 point = vec3(pw);
+    vec3 point = narrow3(pw);
     float m_local = max(max3(abs(l0)), max(max3(abs(l1)), max3(abs(l2))));
-    float m_world = max(max3(abs(point)), float(max3d(abs(mt))));
+    float m_world = max(max3(abs(point)), narrow(max3d(abs(mt))));
     precise double s2 = (mx.x * mx.x + mx.y * mx.y + mx.z * mx.z) + (my.x * my.x + my.y * my.y + my.z * my.z)
         + (mz.x * mz.x + mz.y * mz.y + mz.z * mz.z);
-    float stretch = float(sqrt(s2));
+    float stretch = narrow(sqrt(s2));
     if (dot3(normal, d) > 0.0) normal = -normal;
     precise float err = ROUNDING * (stretch * m_local + m_world);
     precise vec3 origin = point + normal * (2.0 * err);

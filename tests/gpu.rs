@@ -56,11 +56,16 @@ fn assert_no_messages(g: &GpuScene) {
     assert!(m.is_empty(), "validation messages:\n{}", m.join("\n"));
 }
 
-/// Compares a GPU frame with the CPU's: hits and shadow decisions must agree
-/// exactly, colours within 1/255 (8-bit sRGB).
+/// Compares a GPU frame with the CPU's: hits, shadow decisions and the
+/// linear colours (their f32 bits) must agree exactly.
 fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
+    assert_eq!(cpu.hits.len(), gpu.hits.len(), "{what}: pixels");
+    assert_eq!(
+        cpu.shadowed.len(),
+        gpu.shadowed.len(),
+        "{what}: shadow slots"
+    );
     let mut hit_diff = 0;
-    let mut shadow_diff = 0;
     for (k, (a, b)) in cpu.hits.iter().zip(&gpu.hits).enumerate() {
         if a != b {
             hit_diff += 1;
@@ -69,14 +74,18 @@ fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
             }
         }
     }
-    for (a, b) in cpu.shadowed.iter().zip(&gpu.shadowed) {
-        shadow_diff += (a != b) as usize;
-    }
-    let (ca, cb) = (cpu.to_srgb8(), gpu.to_srgb8());
-    let colour_diff = ca
+    let shadow_diff = cpu
+        .shadowed
         .iter()
-        .zip(&cb)
-        .filter(|(a, b)| a.iter().zip(b.iter()).any(|(x, y)| x.abs_diff(*y) > 1))
+        .zip(&gpu.shadowed)
+        .filter(|(a, b)| a != b)
+        .count();
+    let bits = |c: &glam::Vec3| c.to_array().map(f32::to_bits);
+    let colour_diff = cpu
+        .color
+        .iter()
+        .zip(&gpu.color)
+        .filter(|(a, b)| bits(a) != bits(b))
         .count();
     assert_eq!(
         cpu.shadow_rays, gpu.shadow_rays,
@@ -422,5 +431,24 @@ fn gpu_frames_of_several_submissions_match_the_cpu() {
     let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
     let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
     compare("default 1100x960", &cpu, &gpu.frame);
+    assert_no_messages(&g);
+}
+
+/// A scene without lights: background and ambient only, on both backends.
+#[test]
+fn gpu_lightless_scene_matches_the_cpu() {
+    let Some(dev) = device() else { return };
+    let mut scene = scene("default.ron", 40, 30).unwrap();
+    scene.lights.clear();
+    let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let mut g = GpuScene::new(dev, &world).unwrap();
+    let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
+    let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
+    let background = cpu.color.iter().filter(|&&c| c == scene.background).count();
+    assert!(
+        background > 0 && background < cpu.color.len(),
+        "{background} background pixels"
+    );
+    compare("default without lights", &cpu, &gpu.frame);
     assert_no_messages(&g);
 }

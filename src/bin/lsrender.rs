@@ -174,16 +174,21 @@ fn gpu_device(backend: BackendArg, mode: Mode) -> Result<Option<Device>> {
     let opts = vk::Options {
         validation: std::env::var_os("LINESPACE_VK_VALIDATION").is_some_and(|v| v == "1"),
     };
-    match Device::new(&opts) {
-        Ok(d) if backend == BackendArg::Auto && d.context().device_type() == "cpu" => {
+    // The device is inspected before the kernel is built (seconds on a CPU
+    // driver), so `auto` declines a CPU driver at once.
+    let device = vk::Context::new(&opts).and_then(|ctx| {
+        if backend == BackendArg::Auto && ctx.device_type() == "cpu" {
             eprintln!(
                 "lsrender: --backend auto: the Vulkan device {} is a CPU driver, slower than \
                  the CPU backend; using the CPU",
-                d.context().device_name()
+                ctx.device_name()
             );
-            Ok(None)
+            return Ok(None);
         }
-        Ok(d) => Ok(Some(d)),
+        Device::from_context(ctx).map(Some)
+    });
+    match device {
+        Ok(d) => Ok(d),
         Err(e) if backend == BackendArg::Auto => {
             eprintln!("lsrender: --backend auto: {e}; using the CPU");
             Ok(None)
@@ -376,7 +381,11 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let solid_s = world.prepare(a.shadows);
     let t = Instant::now();
     let device = gpu_device(a.scene_args.backend, mode)?;
-    let gpu_setup_s = t.elapsed().as_secs_f64();
+    let gpu_setup_s = if device.is_some() {
+        t.elapsed().as_secs_f64()
+    } else {
+        0.0
+    };
     let mut gpu = device.map(|d| GpuScene::new(d, &world)).transpose()?;
     let gpu_upload_s = gpu.as_ref().map_or(0.0, |g| g.upload_seconds);
     let init_s = t_init.elapsed().as_secs_f64();

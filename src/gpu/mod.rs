@@ -58,7 +58,11 @@ pub struct Device {
 
 impl Device {
     pub fn new(opts: &vk::Options) -> Result<Device, GpuError> {
-        let ctx = Context::new(opts)?;
+        Device::from_context(Context::new(opts)?)
+    }
+
+    /// Builds the kernel on a context already chosen (and inspected).
+    pub fn from_context(ctx: Context) -> Result<Device, GpuError> {
         let kernel = ctx.kernel(
             &vk::spirv_words(TRACE_SPV),
             std::mem::size_of::<Push>() as u32,

@@ -127,8 +127,13 @@ struct Shared {
     /// A submission timed out and may still use anything: handles dropped
     /// meanwhile wait in `graveyard` until it finishes.
     stalled: Cell<bool>,
+    /// A submission never finished, even when waited for again at the end:
+    /// every handle is left to the process's exit rather than waited for
+    /// forever or freed while the GPU may use it.
+    lost: Cell<bool>,
     graveyard: RefCell<Vec<Dead>>,
-    instance: Instance,
+    /// Dropped by hand, after the device, unless `lost`.
+    instance: std::mem::ManuallyDrop<Instance>,
 }
 
 impl Shared {
@@ -170,6 +175,9 @@ impl Shared {
 
 impl Drop for Shared {
     fn drop(&mut self) {
+        if self.lost.get() {
+            return;
+        }
         // SAFETY: every buffer, kernel and the context are gone; waiting
         // for idle (its error changes nothing here) makes the buried handles
         // and the device free to destroy.
@@ -179,6 +187,8 @@ impl Drop for Shared {
         self.unstall();
         // SAFETY: all child objects of the device have been destroyed.
         unsafe { self.device.destroy_device(None) };
+        // SAFETY: the device is gone and `instance` is not used again.
+        unsafe { std::mem::ManuallyDrop::drop(&mut self.instance) };
     }
 }
 
@@ -378,8 +388,9 @@ impl Context {
             device,
             allocated: Cell::new(0),
             stalled: Cell::new(false),
+            lost: Cell::new(false),
             graveyard: RefCell::new(Vec::new()),
-            instance,
+            instance: std::mem::ManuallyDrop::new(instance),
         });
         let d = &shared.device;
         // SAFETY: the family was created with one queue.
@@ -1107,6 +1118,15 @@ impl Context {
 impl Drop for Context {
     fn drop(&mut self) {
         let d = &self.shared.device;
+        if self.pending.get() {
+            let nanos = (self.timeout * 1e9) as u64;
+            // SAFETY: the fence belongs to this device.
+            if unsafe { d.wait_for_fences(&[self.fence], true, nanos) }.is_err() {
+                self.shared.lost.set(true);
+                return;
+            }
+            self.pending.set(false);
+        }
         // SAFETY: after waiting for idle (an error changes nothing here)
         // nothing uses these handles; null ones are ignored by Vulkan.
         unsafe {

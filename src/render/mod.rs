@@ -129,11 +129,13 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
     let nl = scene.lights.len();
     let mut color = vec![Vec3::ZERO; w * h];
     let mut hits = vec![None; w * h];
-    let mut shadowed = vec![false; w * h * nl];
+    // One row of shadow decisions per image row; without lights a row of
+    // `w` placeholders keeps the rows zipped, and is dropped afterwards.
+    let mut shadowed = vec![false; w * h * nl.max(1)];
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
-        .zip(shadowed.par_chunks_mut((w * nl).max(1)))
+        .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
         .map(|(y, ((color, hits), shadowed))| {
             let mut shadow_rays = 0u64;
@@ -184,6 +186,7 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
         })
         .collect::<Result<Vec<u64>>>()
         .context("tracing a frame")?;
+    shadowed.truncate(w * h * nl);
     Ok(Frame {
         width: camera.width,
         height: camera.height,
