@@ -392,11 +392,14 @@ impl GpuScene {
     /// Renders one frame of the world last uploaded, as [`crate::render::render`] does.
     pub fn render(&mut self, camera: &Camera, shadow: Shadow) -> Result<GpuFrame> {
         let (w, h) = (camera.width, camera.height);
+        if w == 0 || h == 0 {
+            bail!("a {w}x{h} image has no pixels");
+        }
         let px = u64::from(w) * u64::from(h);
         let nl = u64::from(self.light_count);
         // The kernel indexes its outputs in 32-bit words.
-        if 4 * px.max(px * nl) > u64::from(u32::MAX) {
-            bail!("{w}x{h} pixels with {nl} lights is beyond the GPU backend's 2^32 output words");
+        if 4 * px.max(px * nl) > i32::MAX as u64 {
+            bail!("{w}x{h} pixels with {nl} lights is beyond the GPU backend's 2^31 output words");
         }
         self.outputs(&[px * 16, px * 8, px * nl * 4])?;
         let cam = Pinhole::new(camera);
