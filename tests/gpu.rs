@@ -452,3 +452,47 @@ fn gpu_lightless_scene_matches_the_cpu() {
     compare("default without lights", &cpu, &gpu.frame);
     assert_no_messages(&g);
 }
+
+/// A query batch of more than 2^20 rays goes in several submissions; the
+/// rays past the first keep their own answers.
+#[test]
+fn gpu_query_batches_of_several_submissions_match_the_cpu() {
+    let Some(dev) = device() else { return };
+    let scene = scene("default.ron", 64, 48).unwrap();
+    let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let mut g = GpuScene::new(dev, &world).unwrap();
+    let cam = render::Pinhole::new(&scene.camera);
+    // Misses (pointing away from everything), then camera rays.
+    let away = RayRecord {
+        origin: scene.camera.eye.into(),
+        tmin: 0.0,
+        dir: (scene.camera.eye - scene.camera.target).into(),
+        tmax: f32::INFINITY,
+    };
+    let mut rays = vec![away; (1 << 20) + 7];
+    for y in 0..48 {
+        for x in 0..64 {
+            let (o, d) = cam.ray(x, y);
+            rays.push(RayRecord {
+                origin: o.into(),
+                tmin: 0.0,
+                dir: d.into(),
+                tmax: f32::INFINITY,
+            });
+        }
+    }
+    let (hits, _) = g.trace(&rays, None).unwrap();
+    assert_eq!(hits.len(), rays.len());
+    let first = cpu_closest(&world, &away);
+    assert_eq!(first.instance, NO_HIT);
+    assert!(hits[..(1 << 20) + 7].iter().all(|h| *h == first));
+    let tail = (1 << 20) + 7;
+    let mut found = 0;
+    for (r, h) in rays[tail..].iter().zip(&hits[tail..]) {
+        let cpu = cpu_closest(&world, r);
+        found += (cpu.instance != NO_HIT) as usize;
+        assert_eq!(cpu, *h, "{r:?}");
+    }
+    assert!(found > 500, "{found} hits");
+    assert_no_messages(&g);
+}

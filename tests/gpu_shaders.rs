@@ -1,7 +1,8 @@
 //! The committed shader sources and SPIR-V are current: `shaders/layout.glsl`
-//! is what the Rust records generate, and every `shaders/*.spv` is what glslc
-//! makes of its `.comp` today. `LINESPACE_BLESS=1` rewrites both instead
-//! (`tools/build-shaders.sh`).
+//! is what the Rust records generate, every `shaders/*.spv` was built from
+//! today's sources (digests in `shaders/build.txt`), and where the installed
+//! glslc is the one recorded there, rebuilding gives the committed bytes.
+//! `LINESPACE_BLESS=1` rewrites all of it instead (`tools/build-shaders.sh`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -30,46 +31,114 @@ fn layout_glsl_matches_the_rust_records() {
     );
 }
 
+/// The shader sources, sorted, and a digest of each with the shared layout.
+fn sources() -> Vec<(PathBuf, String)> {
+    let dir = shaders();
+    let layout = std::fs::read(dir.join("layout.glsl")).unwrap();
+    let mut v: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "comp"))
+        .map(|p| {
+            let mut bytes = std::fs::read(&p).unwrap();
+            bytes.extend_from_slice(&layout);
+            let digest = format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&bytes));
+            (p, digest)
+        })
+        .collect();
+    v.sort();
+    assert!(!v.is_empty(), "no shaders found in {}", dir.display());
+    v
+}
+
+fn glslc_version() -> Option<String> {
+    let out = Command::new("glslc").arg("--version").output().ok()?;
+    Some(
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .next()?
+            .trim()
+            .to_string(),
+    )
+}
+
+fn compile(src: &Path, out: &Path) -> Vec<u8> {
+    let status = Command::new("glslc")
+        .args(["--target-env=vulkan1.2", "-O", "-Werror"])
+        .arg(src)
+        .arg("-o")
+        .arg(out)
+        .status()
+        .unwrap();
+    assert!(status.success(), "glslc failed on {}", src.display());
+    std::fs::read(out).unwrap()
+}
+
+/// `shaders/build.txt`: the glslc that built the SPIR-V, then one line per
+/// shader, `NAME.spv DIGEST`.
+fn record(version: &str, sources: &[(PathBuf, String)]) -> String {
+    let mut s = format!("glslc {version}\n");
+    for (p, d) in sources {
+        let spv = p.with_extension("spv");
+        s += &format!("{} {d}\n", spv.file_name().unwrap().to_string_lossy());
+    }
+    s
+}
+
 #[test]
-fn spirv_is_what_glslc_makes_of_the_sources() {
-    if Command::new("glslc").arg("--version").output().is_err() {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "glslc is missing (Debian: glslc); CI must check the committed SPIR-V"
-        );
-        eprintln!("skipped: glslc not found, the committed SPIR-V was not rebuilt");
+fn spirv_is_built_from_the_sources() {
+    let sources = sources();
+    let build = shaders().join("build.txt");
+    let version = glslc_version();
+    if bless() {
+        let version = version.expect("blessing needs glslc (Debian: glslc)");
+        let out = tempfile::tempdir().unwrap();
+        for (src, _) in &sources {
+            let spv = src.with_extension("spv");
+            let bytes = compile(src, &out.path().join(spv.file_name().unwrap()));
+            std::fs::write(&spv, bytes).unwrap();
+        }
+        std::fs::write(&build, record(&version, &sources)).unwrap();
         return;
     }
-    let dir = shaders();
-    let out = tempfile::tempdir().unwrap();
-    let mut checked = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let src = entry.unwrap().path();
-        if src.extension().is_none_or(|e| e != "comp") {
-            continue;
-        }
-        let spv = src.with_extension("spv");
-        let built = out.path().join(spv.file_name().unwrap());
-        let status = Command::new("glslc")
-            .args(["--target-env=vulkan1.2", "-O", "-Werror"])
-            .arg(&src)
-            .arg("-o")
-            .arg(&built)
-            .status()
-            .unwrap();
-        assert!(status.success(), "glslc failed on {}", src.display());
-        let new = std::fs::read(&built).unwrap();
-        if bless() {
-            std::fs::write(&spv, &new).unwrap();
-        } else {
-            let old = std::fs::read(&spv).unwrap_or_default();
+    let recorded = std::fs::read_to_string(&build).unwrap_or_default();
+    let recorded_version = recorded
+        .lines()
+        .next()
+        .and_then(|l| l.strip_prefix("glslc "))
+        .unwrap_or_default()
+        .to_string();
+    // The sources the SPIR-V was built from are today's.
+    assert!(
+        record(&recorded_version, &sources) == recorded,
+        "{} is stale (a shader or layout.glsl changed): run tools/build-shaders.sh",
+        build.display()
+    );
+    match version {
+        None => {
             assert!(
-                old == new,
-                "{} is stale: run tools/build-shaders.sh",
-                spv.display()
+                std::env::var("CI").as_deref() != Ok("true"),
+                "glslc is missing (Debian: glslc); CI must rebuild the committed SPIR-V"
+            );
+            eprintln!("skipped: glslc not found, the committed SPIR-V was not rebuilt");
+        }
+        Some(v) if v != recorded_version => {
+            eprintln!(
+                "glslc {v} is not the recorded {recorded_version}: source digests checked, \
+                 SPIR-V bytes not compared"
             );
         }
-        checked += 1;
+        Some(_) => {
+            let out = tempfile::tempdir().unwrap();
+            for (src, _) in &sources {
+                let spv = src.with_extension("spv");
+                let new = compile(src, &out.path().join(spv.file_name().unwrap()));
+                assert!(
+                    std::fs::read(&spv).unwrap_or_default() == new,
+                    "{} differs from what glslc builds: run tools/build-shaders.sh",
+                    spv.display()
+                );
+            }
+        }
     }
-    assert!(checked > 0, "no shaders found in {}", dir.display());
 }
