@@ -102,10 +102,7 @@ fn gpu_renders_match_the_cpu_on_every_scene() {
     let Some(dev) = device() else { return };
     let mut dev = Some(dev);
     for f in common::scene_files() {
-        let needs_data = std::fs::read_to_string(&f)
-            .unwrap()
-            .contains("shared/data/");
-        if needs_data && common::data_dir(&format!("scene {}", f.display())).is_none() {
+        if !common::scene_available(&f) {
             continue;
         }
         let scene = load_sized(&f, 40, 30);
@@ -121,13 +118,7 @@ fn gpu_renders_match_the_cpu_on_every_scene() {
 
 fn scene(name: &str, w: u32, h: u32) -> Option<Scene> {
     let f = PathBuf::from(ROOT).join("scenes").join(name);
-    let needs_data = std::fs::read_to_string(&f)
-        .unwrap()
-        .contains("shared/data/");
-    if needs_data && common::data_dir(&format!("scene {}", f.display())).is_none() {
-        return None;
-    }
-    Some(load_sized(&f, w, h))
+    common::scene_available(&f).then(|| load_sized(&f, w, h))
 }
 
 #[test]

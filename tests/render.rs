@@ -46,19 +46,12 @@ fn render_at(scene: &Scene, mode: Mode, tlas: TlasKind, frame: f64, shadow: Shad
     render::render(&world, &scene.camera, shadow).unwrap()
 }
 
-/// Whether a scene reads real meshes from `../shared/data`.
-fn needs_shared_data(path: &Path) -> bool {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .contains("shared/data/")
-}
-
 #[test]
 fn every_scene_renders() {
     let files = common::scene_files();
     assert!(files.iter().any(|f| f.ends_with("default.ron")));
     for f in files {
-        if needs_shared_data(&f) && common::data_dir(&format!("scene {}", f.display())).is_none() {
+        if !common::scene_available(&f) {
             continue;
         }
         let scene = load_sized(&f, 40, 30);

@@ -386,7 +386,13 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     } else {
         0.0
     };
-    let mut gpu = device.map(|d| GpuScene::new(d, &world)).transpose()?;
+    let mut gpu = match device.map(|d| GpuScene::new(d, &world)).transpose() {
+        Err(e) if a.scene_args.backend == BackendArg::Auto => {
+            eprintln!("lsrender: --backend auto: {e:#}; using the CPU");
+            None
+        }
+        other => other?,
+    };
     let gpu_upload_s = gpu.as_ref().map_or(0.0, |g| g.upload_seconds);
     let init_s = t_init.elapsed().as_secs_f64();
     let init_heap = stats::heap().0;
@@ -654,13 +660,13 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
     } else {
         let asset = Asset::open(target)?;
         let offset = asset.view().header.frame_offset;
-        let device = match accel {
-            AccelArg::Local => gpu_device(args.backend, Mode::Local)?,
-            _ if args.backend == BackendArg::Vulkan => {
-                bail!("--backend vulkan traces --accel local only")
-            }
-            _ => None,
+        // `tree` and `brute` are CPU-only walks; gpu_device says so.
+        let walk = if accel == AccelArg::Local {
+            Mode::Local
+        } else {
+            Mode::Brute
         };
+        let device = gpu_device(args.backend, walk)?;
         if let Some(device) = device {
             let scene = Scene::of_asset(target, asset);
             let world = World::new(&scene, Mode::Local, args.tlas_kind(), 0.0, None)?;

@@ -239,3 +239,10 @@ pub fn scene_files() -> Vec<PathBuf> {
     v.sort();
     v
 }
+
+/// Whether the scene file `path` can be loaded here: it reads no real meshes
+/// from `../shared/data`, or that folder exists (missing: see [`data_dir`]).
+pub fn scene_available(path: &std::path::Path) -> bool {
+    let text = std::fs::read_to_string(path).unwrap();
+    !text.contains("shared/data/") || data_dir(&format!("scene {}", path.display())).is_some()
+}
