@@ -4,10 +4,11 @@
 //
 // Parity rules: every float expression whose rounding matters is `precise`
 // (no fused multiply-add the CPU does not do); divisions and square roots,
-// which Vulkan does not require to be correctly rounded in 32 bits, are done
-// in double precision and rounded once to float (which is the correctly
-// rounded float result, since 53 >= 2·24 + 2). Only multiplication,
-// addition and comparisons are left in float, which Vulkan rounds as IEEE.
+// which Vulkan does not require to be correctly rounded, are done in double
+// precision, rounded once and corrected by an ulp from an exact residual, so
+// they are correctly rounded whatever the device's f64 accuracy. Only
+// multiplication, addition and comparisons are left in float, which Vulkan
+// rounds as IEEE.
 //
 // Buffers are reached through device addresses (no descriptor sets); the
 // records come from layout.glsl, generated from the Rust definitions.
@@ -54,16 +55,42 @@ float narrow(double q) {
 
 vec3 narrow3(dvec3 v) { return vec3(narrow(v.x), narrow(v.y), narrow(v.z)); }
 
+// a / b, correctly rounded: the f64 quotient rounded once, then corrected
+// by an ulp if a neighbour leaves a smaller residual |a - q·b| (exact in f64:
+// the product has 48 bits and the difference cancels), since Vulkan does not
+// require f64 division to be correctly rounded.
 float fdiv(float a, float b) {
     if (b == 0.0) {
         if (a == 0.0 || isnan(a)) return uintBitsToFloat(0x7fc00000u);
         bool neg = ((floatBitsToUint(a) ^ floatBitsToUint(b)) >> 31) != 0u;
         return neg ? -INF : INF;
     }
-    return narrow(double(a) / double(b));
+    float q = narrow(double(a) / double(b));
+    if (q == 0.0 || isinf(q) || isnan(q)) return q;
+    uint u = floatBitsToUint(q);
+    float down = uintBitsToFloat(u - 1u), up = uintBitsToFloat(u + 1u);
+    precise double r = abs(double(a) - double(q) * double(b));
+    precise double rd = abs(double(a) - double(down) * double(b));
+    precise double ru = abs(double(a) - double(up) * double(b));
+    if (rd < r) return down;
+    if (ru < r && !isinf(up)) return up;
+    return q;
 }
 
-float fsqrt(float x) { return narrow(sqrt(double(x))); }
+// sqrt(x), correctly rounded: the f64 root rounded once, then moved by an
+// ulp if x lies beyond the square of a midpoint to a neighbour (midpoints
+// have 25 bits, their squares 50: exact in f64).
+float fsqrt(float x) {
+    float s = narrow(sqrt(double(x)));
+    if (!(s > 0.0) || isinf(s)) return s;
+    uint u = floatBitsToUint(s);
+    float down = uintBitsToFloat(u - 1u), up = uintBitsToFloat(u + 1u);
+    precise double lo = (double(s) + double(down)) * 0.5lf;
+    precise double hi = (double(s) + double(up)) * 0.5lf;
+    if (double(x) < lo * lo) return down;
+    if (double(x) > hi * hi && !isinf(up)) return up;
+    return s;
+}
 
 bool sign_bit(float x) { return (floatBitsToUint(x) >> 31) != 0u; }
 
