@@ -1,7 +1,8 @@
 //! The committed shader sources and SPIR-V are current: `shaders/layout.glsl`
 //! is what the Rust records generate, every `shaders/*.spv` was built from
 //! today's sources (digests in `shaders/build.txt`), and where the installed
-//! glslc is the one recorded there, rebuilding gives the committed bytes.
+//! glslc is the one recorded there, rebuilding (glslc, then the float-controls
+//! patch) gives the committed bytes.
 //! `LINESPACE_BLESS=1` rewrites all of it instead (`tools/build-shaders.sh`).
 
 use std::path::{Path, PathBuf};
@@ -71,7 +72,12 @@ fn compile(src: &Path, out: &Path) -> Vec<u8> {
         .status()
         .unwrap();
     assert!(status.success(), "glslc failed on {}", src.display());
-    std::fs::read(out).unwrap()
+    // Then the float controls glslang cannot declare for both widths.
+    let words = linespace::gpu::vk::spirv_words(&std::fs::read(out).unwrap());
+    linespace::gpu::vk::with_float_controls(&words)
+        .iter()
+        .flat_map(|w| w.to_le_bytes())
+        .collect()
 }
 
 /// `shaders/build.txt`: the glslc that built the SPIR-V, then one line per

@@ -82,6 +82,59 @@ pub fn spirv_words(bytes: &[u8]) -> Vec<u32> {
         .collect()
 }
 
+/// SPIR-V execution modes and the capabilities that enable them.
+const SIGNED_ZERO_INF_NAN_PRESERVE: (u32, u32) = (4461, 4466);
+const ROUNDING_MODE_RTE: (u32, u32) = (4462, 4467);
+
+/// `spirv` with IEEE float semantics declared for its entry points: signed
+/// zeros, infinities and NaNs preserved, and round-to-nearest-even, for 32-
+/// and 64-bit floats (SPIR-V 1.4 float controls; the device must report the
+/// matching properties, which [`Context::new`] requires). glslang 11 can
+/// declare each mode for one width only, so the shaders are patched here.
+///
+/// # Panics
+/// If `spirv` is not a SPIR-V module of version 1.4 or later.
+pub fn with_float_controls(spirv: &[u32]) -> Vec<u32> {
+    assert!(
+        spirv.len() >= 5 && spirv[0] == 0x0723_0203 && spirv[1] >= 0x0001_0400,
+        "SPIR-V 1.4 or later"
+    );
+    let mut out = spirv[..5].to_vec();
+    let (mut entries, mut modes_at, mut caps_at) = (Vec::new(), None, None);
+    let mut at = 5;
+    while at < spirv.len() {
+        let (len, op) = ((spirv[at] >> 16) as usize, spirv[at] & 0xffff);
+        assert!(len > 0 && at + len <= spirv.len(), "malformed SPIR-V");
+        match op {
+            17 => caps_at = Some(out.len() + len),  // OpCapability
+            15 => entries.push(spirv[at + 2]),      // OpEntryPoint: its id
+            16 => modes_at = Some(out.len() + len), // OpExecutionMode
+            _ => {}
+        }
+        out.extend_from_slice(&spirv[at..at + len]);
+        at += len;
+    }
+    let modes_at = modes_at.expect("an OpExecutionMode (the workgroup size)");
+    let modes: Vec<u32> = entries
+        .iter()
+        .flat_map(|&e| {
+            [SIGNED_ZERO_INF_NAN_PRESERVE.0, ROUNDING_MODE_RTE.0]
+                .into_iter()
+                .flat_map(move |m| [32, 64].map(|w| [(4 << 16) | 16, e, m, w]))
+        })
+        .flatten()
+        .collect();
+    out.splice(modes_at..modes_at, modes);
+    let caps_at = caps_at.expect("an OpCapability");
+    out.splice(
+        caps_at..caps_at,
+        [SIGNED_ZERO_INF_NAN_PRESERVE.1, ROUNDING_MODE_RTE.1]
+            .into_iter()
+            .flat_map(|c| [(2 << 16) | 17, c]),
+    );
+    out
+}
+
 /// One dispatch of a kernel: its push-constant bytes and workgroup counts.
 #[derive(Debug, Clone)]
 pub struct Dispatch {
@@ -602,6 +655,33 @@ impl Context {
             }
             if f12.buffer_device_address == vk::FALSE {
                 missing.push("bufferDeviceAddress".into());
+            }
+            // The float controls that `with_float_controls` declares.
+            let mut p12 = vk::PhysicalDeviceVulkan12Properties::default();
+            let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut p12);
+            // SAFETY: as above.
+            unsafe { instance.get_physical_device_properties2(pd, &mut p2) };
+            for (ok, what) in [
+                (
+                    p12.shader_signed_zero_inf_nan_preserve_float32,
+                    "shaderSignedZeroInfNanPreserveFloat32",
+                ),
+                (
+                    p12.shader_signed_zero_inf_nan_preserve_float64,
+                    "shaderSignedZeroInfNanPreserveFloat64",
+                ),
+                (
+                    p12.shader_rounding_mode_rte_float32,
+                    "shaderRoundingModeRTEFloat32",
+                ),
+                (
+                    p12.shader_rounding_mode_rte_float64,
+                    "shaderRoundingModeRTEFloat64",
+                ),
+            ] {
+                if ok == vk::FALSE {
+                    missing.push(what.into());
+                }
             }
         }
         Candidate {
@@ -1231,6 +1311,34 @@ mod tests {
         assert_eq!(words(&ctx.read(&dst2).unwrap()), want);
         assert_eq!(ctx.run(&kernel, &[]).unwrap(), 0.0);
         assert_quiet(&ctx);
+    }
+
+    /// The committed shaders carry the IEEE float controls, once each.
+    #[test]
+    fn shaders_declare_float_controls() {
+        for spv in [
+            &include_bytes!("../../shaders/trace.spv")[..],
+            &include_bytes!("../../shaders/selftest.spv")[..],
+        ] {
+            let words = spirv_words(spv);
+            let (mut modes, mut caps) = (Vec::new(), Vec::new());
+            let mut at = 5;
+            while at < words.len() {
+                let (len, op) = ((words[at] >> 16) as usize, words[at] & 0xffff);
+                match op {
+                    16 => modes.push((words[at + 2], words.get(at + 3).copied())),
+                    17 => caps.push(words[at + 1]),
+                    _ => {}
+                }
+                at += len;
+            }
+            for m in [SIGNED_ZERO_INF_NAN_PRESERVE, ROUNDING_MODE_RTE] {
+                assert_eq!(caps.iter().filter(|&&c| c == m.1).count(), 1);
+                for w in [32, 64] {
+                    assert_eq!(modes.iter().filter(|&&x| x == (m.0, Some(w))).count(), 1);
+                }
+            }
+        }
     }
 
     /// Buffers are reached by address, not through descriptors, so one
