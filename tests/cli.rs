@@ -400,3 +400,52 @@ fn backend_without_a_device() {
         other => panic!("backend {other:?}"),
     }
 }
+
+/// `--backend vulkan --stats-json`: the GPU's device, times and memory, per
+/// asset the uploaded file byte for byte.
+#[test]
+fn vulkan_stats_report_the_device_and_its_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let stats = dir.path().join("s.json");
+    let o = run(
+        LSRENDER,
+        &[
+            scene,
+            "--backend",
+            "vulkan",
+            "--width",
+            "32",
+            "--height",
+            "24",
+            "--no-output",
+            "-q",
+            "--cache-dir",
+            dir.path().to_str().unwrap(),
+            "--stats-json",
+            stats.to_str().unwrap(),
+        ],
+        "",
+    );
+    if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
+        eprintln!("skipped the Vulkan backend: {}", text(&o.stderr));
+        return;
+    }
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert_eq!(j["backend"], "vulkan");
+    let g = &j["gpu"];
+    assert!(g["device"].as_str().is_some_and(|d| !d.is_empty()));
+    assert!(j["frames"][0]["gpu_seconds"]
+        .as_f64()
+        .is_some_and(|s| s > 0.0));
+    let mut sum = 0;
+    for a in j["assets"].as_array().unwrap() {
+        assert_eq!(a["gpu_bytes"], a["file_bytes"], "{a}");
+        sum += a["gpu_bytes"].as_u64().unwrap();
+    }
+    let m = &g["memory"];
+    assert!(m["asset_bytes"].as_u64().unwrap() > sum);
+    assert!(m["image_bytes"].as_u64().unwrap() >= 32 * 24 * 16);
+    assert!(m["allocated_bytes"].as_u64().unwrap() >= m["asset_bytes"].as_u64().unwrap());
+}

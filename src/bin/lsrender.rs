@@ -455,12 +455,15 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
                 + f["render_seconds"].as_f64().unwrap_or(0.0)
         })
         .sum();
+    let gpu_memory = gpu.as_ref().map(GpuScene::memory);
     let assets: Vec<_> = scene
         .assets
         .iter()
-        .map(|sa| {
+        .enumerate()
+        .map(|(k, sa)| {
             let h = sa.asset.view().header;
             json!({
+                "gpu_bytes": gpu_memory.as_ref().map(|m| m.per_asset[k]),
                 "name": sa.name,
                 "path": sa.origin.path,
                 "triangles": h.triangle_count,
@@ -503,8 +506,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "gpu_upload": gpu_upload_s,
             "total": init_s,
         },
-        "gpu": gpu.as_ref().map(|g| {
-            let m = g.memory();
+        "gpu": gpu.as_ref().zip(gpu_memory.as_ref()).map(|(g, m)| {
             json!({
                 "device": g.device().context().device_name(),
                 "device_type": g.device().context().device_type(),

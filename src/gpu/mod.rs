@@ -32,9 +32,11 @@ const TRACE_SPV: &[u8] = include_bytes!("../../shaders/trace.spv");
 const SUBMIT_ITEMS: u32 = 1 << 20;
 
 /// Device memory held, by what it holds.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct GpuMemory {
-    /// The uploaded asset files and their solid shafts.
+    /// Per asset (the scene's order): its uploaded file and solid shafts.
+    pub per_asset: Vec<u64>,
+    /// All assets, and the asset table.
     pub assets: u64,
     /// Instance records, placements, transforms and the top level.
     pub instances: u64,
@@ -286,14 +288,12 @@ impl GpuScene {
     pub fn memory(&self) -> GpuMemory {
         let sum = |b: &[&Buffer]| b.iter().map(|b| b.size()).sum::<u64>();
         let f = &self.frames;
+        let per_asset: Vec<u64> = (0..self.files.len())
+            .map(|k| self.files[k].size() + self.solid.get(k).map_or(0, Buffer::size))
+            .collect();
         GpuMemory {
-            assets: self
-                .files
-                .iter()
-                .chain(&self.solid)
-                .map(Buffer::size)
-                .sum::<u64>()
-                + self.asset_table.size(),
+            assets: per_asset.iter().sum::<u64>() + self.asset_table.size(),
+            per_asset,
             instances: sum(&[&self.instances, &f.placed, &f.to_world, &f.tlas]),
             image: self.outputs.iter().map(Buffer::size).sum(),
         }
