@@ -105,7 +105,7 @@ fn main() {
         "\n{}×{}, shadows {}, median of {} frames; CPU: {threads} threads; GPU: {gpu_name}\n",
         a.width, a.height, a.shadow, a.repeat
     );
-    println!("| scene | instances | rays/frame | CPU Mrays/s | GPU Mrays/s (kernel) | GPU Mrays/s (with readback) | GPU ÷ CPU | GPU upload | GPU memory | pixels differing |");
+    println!("| scene | instances | rays/frame | CPU Mrays/s | GPU Mrays/s (kernel) | GPU Mrays/s (with readback) | GPU ÷ CPU | GPU upload | GPU memory | hits / shadows / colours differing |");
     println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let opts = LoadOptions::default();
     for path in &a.scenes {
@@ -148,22 +148,19 @@ fn main() {
             wall_s.push(t.elapsed().as_secs_f64());
             kernel_s.push(f.gpu_seconds);
         }
-        let differ = cpu_frame
-            .hits
-            .iter()
-            .zip(&warm.frame.hits)
-            .zip(cpu_frame.to_srgb8().iter().zip(&warm.frame.to_srgb8()))
-            .filter(|((a, b), (c, d))| a != b || c != d)
-            .count();
+        let d = cpu_frame.diff(&warm.frame);
         let kernel = n / median(kernel_s) / 1e6;
         let wall = n / median(wall_s) / 1e6;
         let m = g.memory();
         println!(
-            "| {name} | {} | {n} | {cpu_rate:.2} | {kernel:.2} | {wall:.2} | {:.2}× | {:.1} ms | {} | {differ} |",
+            "| {name} | {} | {n} | {cpu_rate:.2} | {kernel:.2} | {wall:.2} | {:.2}× | {:.1} ms | {} | {} / {} / {} |",
             scene.instances.len(),
             kernel / cpu_rate,
             g.upload_seconds * 1e3,
             human_bytes(m.assets + m.instances + m.image),
+            d.hits,
+            d.shadows,
+            d.colours,
         );
         device = Some(g.into_device());
     }

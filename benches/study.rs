@@ -647,12 +647,7 @@ fn study_world(
         );
         assert_eq!(f.shadow_rays, exact.shadow_rays, "shadow ray count changed");
         let test = rgb(&f);
-        let differ = f
-            .shadowed
-            .iter()
-            .zip(&exact.shadowed)
-            .filter(|(a, b)| a != b)
-            .count();
+        let differ = f.diff(&exact).shadows;
         let missed = f
             .shadowed
             .iter()
@@ -834,18 +829,8 @@ fn tradeoff(quick: bool) {
             ));
             progress(format!("tradeoff: {name} n{n} d{d} global"));
             let (global_exact, gr) = study_world(&gworld, &scene, "global", (n, d), &approx, reps);
-            let hits = local_exact
-                .hits
-                .iter()
-                .zip(&global_exact.hits)
-                .filter(|(a, b)| a != b)
-                .count();
-            let shadows = local_exact
-                .shadowed
-                .iter()
-                .zip(&global_exact.shadowed)
-                .filter(|(a, b)| a != b)
-                .count();
+            let diff = local_exact.diff(&global_exact);
+            let (hits, shadows) = (diff.hits, diff.shadows);
             let maxdiff = local_exact
                 .color
                 .iter()

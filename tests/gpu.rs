@@ -12,7 +12,7 @@ use linespace::gpu::layout::{HitRecord, RayRecord, BAD_RAY, NO_HIT};
 use linespace::gpu::vk::{GpuError, Options};
 use linespace::gpu::{Device, GpuScene};
 use linespace::render::world::{Mode, World};
-use linespace::render::{self, Frame};
+use linespace::render::{self, Frame, FrameDiff};
 use linespace::scene::{LoadOptions, Scene};
 use linespace::tlas::TlasKind;
 use linespace::trace::Shadow;
@@ -59,42 +59,18 @@ fn assert_no_messages(g: &GpuScene) {
 /// Compares a GPU frame with the CPU's: hits, shadow decisions and the
 /// linear colours (their f32 bits) must agree exactly.
 fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
-    assert_eq!(cpu.hits.len(), gpu.hits.len(), "{what}: pixels");
-    assert_eq!(
-        cpu.shadowed.len(),
-        gpu.shadowed.len(),
-        "{what}: shadow slots"
-    );
-    let mut hit_diff = 0;
-    for (k, (a, b)) in cpu.hits.iter().zip(&gpu.hits).enumerate() {
-        if a != b {
-            hit_diff += 1;
-            if hit_diff <= 5 {
-                eprintln!("{what}: pixel {k}: cpu {a:?} gpu {b:?}");
-            }
-        }
-    }
-    let shadow_diff = cpu
-        .shadowed
-        .iter()
-        .zip(&gpu.shadowed)
-        .filter(|(a, b)| a != b)
-        .count();
-    let bits = |c: &glam::Vec3| c.to_array().map(f32::to_bits);
-    let colour_diff = cpu
-        .color
-        .iter()
-        .zip(&gpu.color)
-        .filter(|(a, b)| bits(a) != bits(b))
-        .count();
     assert_eq!(
         cpu.shadow_rays, gpu.shadow_rays,
         "{what}: shadow rays traced"
     );
-    assert!(
-        hit_diff == 0 && shadow_diff == 0 && colour_diff == 0,
-        "{what}: {hit_diff} hits, {shadow_diff} shadow decisions, {colour_diff} colours differ"
-    );
+    let d = cpu.diff(gpu);
+    if d != FrameDiff::default() {
+        let k = (0..cpu.hits.len()).find(|&k| cpu.hits[k] != gpu.hits[k]);
+        panic!(
+            "{what}: {} hits, {} shadow decisions, {} colours differ (first hit: pixel {k:?})",
+            d.hits, d.shadows, d.colours
+        );
+    }
 }
 
 #[test]

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use glam::DAffine3;
 use linespace::bake::Params;
 use linespace::render::world::{bake_global, Mode, World};
-use linespace::render::{self, Frame};
+use linespace::render::{self, Frame, FrameDiff};
 use linespace::scene::{LoadOptions, Scene};
 use linespace::tlas::TlasKind;
 use linespace::trace::Shadow;
@@ -108,18 +108,10 @@ fn default_scene() -> PathBuf {
     PathBuf::from(ROOT).join("scenes/default.ron")
 }
 
-/// Per pixel: the same instance and triangle, and the same shadow decisions.
+/// Per pixel: the same instance and triangle, shadow decisions and colour.
 fn assert_same(a: &Frame, b: &Frame, what: &str) {
-    let diff = a.hits.iter().zip(&b.hits).filter(|(x, y)| x != y).count();
-    assert_eq!(diff, 0, "{what}: {diff} pixels see a different triangle");
-    let diff = a
-        .shadowed
-        .iter()
-        .zip(&b.shadowed)
-        .filter(|(x, y)| x != y)
-        .count();
-    assert_eq!(diff, 0, "{what}: {diff} shadow decisions differ");
-    assert_eq!(a.color, b.color, "{what}: colours differ");
+    let d = a.diff(b);
+    assert_eq!(d, FrameDiff::default(), "{what}: pixels differ");
 }
 
 #[test]
@@ -142,18 +134,7 @@ fn local_and_brute_agree_per_pixel_and_global_nearly() {
         // rounded once more: it may differ from the instanced scene only
         // where a ray passes within rounding of an edge.
         let global = render_at(&scene, Mode::Global, TlasKind::Bvh, 0.0, Shadow::Exact);
-        let hits = global
-            .hits
-            .iter()
-            .zip(&brute.hits)
-            .filter(|(x, y)| x != y)
-            .count();
-        let shadows = global
-            .shadowed
-            .iter()
-            .zip(&brute.shadowed)
-            .filter(|(x, y)| x != y)
-            .count();
+        let FrameDiff { hits, shadows, .. } = global.diff(&brute);
         let n = global.hits.len();
         assert!(
             hits * 500 <= n && shadows * 500 <= n,

@@ -218,7 +218,41 @@ pub fn image_kind_is_exr(path: &Path) -> Result<bool> {
     }
 }
 
+/// How two frames of one scene and camera differ: pixels whose primary
+/// hit differs, shadow decisions that differ, pixels whose colour differs
+/// in any bit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameDiff {
+    pub hits: usize,
+    pub shadows: usize,
+    pub colours: usize,
+}
+
 impl Frame {
+    /// Compares with `other` pixel by pixel.
+    ///
+    /// # Panics
+    /// If the frames differ in size or number of lights.
+    pub fn diff(&self, other: &Frame) -> FrameDiff {
+        assert_eq!(self.hits.len(), other.hits.len(), "frames of one size");
+        assert_eq!(
+            self.shadowed.len(),
+            other.shadowed.len(),
+            "frames of one scene"
+        );
+        let count = |n: usize, same: &dyn Fn(usize) -> bool| (0..n).filter(|&k| !same(k)).count();
+        let bits = |c: Vec3| c.to_array().map(f32::to_bits);
+        FrameDiff {
+            hits: count(self.hits.len(), &|k| self.hits[k] == other.hits[k]),
+            shadows: count(self.shadowed.len(), &|k| {
+                self.shadowed[k] == other.shadowed[k]
+            }),
+            colours: count(self.color.len(), &|k| {
+                bits(self.color[k]) == bits(other.color[k])
+            }),
+        }
+    }
+
     /// The frame as 8-bit sRGB.
     pub fn to_srgb8(&self) -> Vec<[u8; 3]> {
         self.color
