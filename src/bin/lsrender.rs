@@ -647,15 +647,15 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
                 let hit = world
                     .occluded(ray.origin, ray.dir, ray.tmin, ray.tmax, Shadow::Exact)
                     .map_err(at)?;
-                writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
+                write_any(&mut out, hit)?;
             } else {
-                match world
+                let hit = world
                     .closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)
-                    .map_err(at)?
-                {
-                    Some(h) => writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?,
-                    None => writeln!(out, "miss")?,
-                }
+                    .map_err(at)?;
+                write_closest(
+                    &mut out,
+                    hit.map(|h| (h.t, Some(h.instance), h.prim, h.u, h.v)),
+                )?;
             }
             Ok(())
         })?;
@@ -685,19 +685,34 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         for_each_ray(stdin, offset, |lineno, ray| {
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {
-                let hit = tracer.any_hit(&ray).map_err(at)?;
-                writeln!(out, "{}", if hit { "hit" } else { "miss" })?;
+                write_any(&mut out, tracer.any_hit(&ray).map_err(at)?)?;
             } else {
-                match tracer.closest_hit(&ray).map_err(at)? {
-                    Some(h) => writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?,
-                    None => writeln!(out, "miss")?,
-                }
+                let hit = tracer.closest_hit(&ray).map_err(at)?;
+                write_closest(&mut out, hit.map(|h| (h.t, None, h.prim, h.u, h.v)))?;
             }
             Ok(())
         })?;
     }
     out.flush()?;
     Ok(())
+}
+
+/// An any-hit answer line: `hit` or `miss`.
+fn write_any(out: &mut impl Write, hit: bool) -> std::io::Result<()> {
+    writeln!(out, "{}", if hit { "hit" } else { "miss" })
+}
+
+/// A closest-hit answer line: `t [instance] prim u v` (the instance for
+/// scenes only), or `miss`.
+fn write_closest(
+    out: &mut impl Write,
+    hit: Option<(f32, Option<u32>, u32, f32, f32)>,
+) -> std::io::Result<()> {
+    match hit {
+        None => writeln!(out, "miss"),
+        Some((t, Some(i), p, u, v)) => writeln!(out, "{t} {i} {p} {u} {v}"),
+        Some((t, None, p, u, v)) => writeln!(out, "{t} {p} {u} {v}"),
+    }
 }
 
 /// Ray queries on the GPU, answered as the CPU answers them: one batch of
@@ -729,13 +744,11 @@ fn gpu_rays(
     let (hits, _) = g.trace(&batch, any_hit.then_some(Shadow::Exact))?;
     for h in hits {
         if any_hit {
-            writeln!(out, "{}", if h.instance == 1 { "hit" } else { "miss" })?;
-        } else if h.instance == linespace::gpu::layout::NO_HIT {
-            writeln!(out, "miss")?;
-        } else if for_scene {
-            writeln!(out, "{} {} {} {} {}", h.t, h.instance, h.prim, h.u, h.v)?;
+            write_any(out, h.instance == 1)?;
         } else {
-            writeln!(out, "{} {} {} {}", h.t, h.prim, h.u, h.v)?;
+            let hit = (h.instance != linespace::gpu::layout::NO_HIT)
+                .then(|| (h.t, for_scene.then_some(h.instance), h.prim, h.u, h.v));
+            write_closest(out, hit)?;
         }
     }
     report_validation(&g);
