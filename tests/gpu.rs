@@ -73,6 +73,18 @@ fn compare(what: &str, cpu: &Frame, gpu: &Frame) {
     }
 }
 
+/// Renders `world`'s frame with exact shadows on both backends, requires
+/// them equal and no validation message; returns the device.
+fn frame_matches(what: &str, dev: Device, world: &World) -> Device {
+    let camera = &world.scene().camera;
+    let mut g = GpuScene::new(dev, world).unwrap();
+    let cpu = render::render(world, camera, Shadow::Exact).unwrap();
+    let gpu = g.render(camera, Shadow::Exact).unwrap();
+    compare(what, &cpu, &gpu.frame);
+    assert_no_messages(&g);
+    g.into_device()
+}
+
 #[test]
 fn gpu_renders_match_the_cpu_on_every_scene() {
     let Some(dev) = device() else { return };
@@ -83,12 +95,11 @@ fn gpu_renders_match_the_cpu_on_every_scene() {
         }
         let scene = load_sized(&f, 40, 30);
         let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
-        let mut g = GpuScene::new(dev.take().unwrap(), &world).unwrap();
-        let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
-        let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
-        compare(&f.display().to_string(), &cpu, &gpu.frame);
-        assert_no_messages(&g);
-        dev = Some(g.into_device());
+        dev = Some(frame_matches(
+            &f.display().to_string(),
+            dev.take().unwrap(),
+            &world,
+        ));
     }
 }
 
@@ -394,11 +405,7 @@ fn gpu_frames_of_several_submissions_match_the_cpu() {
     let Some(dev) = device() else { return };
     let scene = scene("default.ron", 1100, 960).unwrap();
     let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
-    let mut g = GpuScene::new(dev, &world).unwrap();
-    let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
-    let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
-    compare("default 1100x960", &cpu, &gpu.frame);
-    assert_no_messages(&g);
+    frame_matches("default 1100x960", dev, &world);
 }
 
 /// A scene without lights: background and ambient only, on both backends.
@@ -408,16 +415,13 @@ fn gpu_lightless_scene_matches_the_cpu() {
     let mut scene = scene("default.ron", 40, 30).unwrap();
     scene.lights.clear();
     let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
-    let mut g = GpuScene::new(dev, &world).unwrap();
     let cpu = render::render(&world, &scene.camera, Shadow::Exact).unwrap();
-    let gpu = g.render(&scene.camera, Shadow::Exact).unwrap();
     let background = cpu.color.iter().filter(|&&c| c == scene.background).count();
     assert!(
         background > 0 && background < cpu.color.len(),
         "{background} background pixels"
     );
-    compare("default without lights", &cpu, &gpu.frame);
-    assert_no_messages(&g);
+    frame_matches("default without lights", dev, &world);
 }
 
 /// A query batch of more than 2^20 rays goes in several submissions; the
