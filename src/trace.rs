@@ -332,7 +332,9 @@ impl<'a> Tracer<'a> {
             v.leaf_offsets[leaf] as usize,
             v.leaf_offsets[leaf + 1] as usize,
         );
-        for &prim in &v.leaf_tris[a..b] {
+        let list = &v.leaf_tris[a..b];
+        prefetch_triangles(v.triangles, list);
+        for &prim in list {
             if mail.seen(prim) {
                 continue;
             }
@@ -617,6 +619,29 @@ impl<'a> Tracer<'a> {
             t_end,
         }
     }
+}
+
+/// Asks for the cache lines of a leaf's triangles before the first is
+/// tested: they lie scattered over the triangle array (in source order), and
+/// with the requests in flight together a leaf waits for memory about once
+/// instead of once per triangle.
+#[inline(always)]
+fn prefetch_triangles(triangles: &[[f32; 9]], list: &[u32]) {
+    #[cfg(target_arch = "x86_64")]
+    for &prim in list {
+        if let Some(t) = triangles.get(prim as usize) {
+            let p = t.as_ptr() as *const i8;
+            // SAFETY: prefetching has no effect on memory; `p` and `p + 32`
+            // lie in (or one past) the triangle's 36 bytes.
+            unsafe {
+                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                _mm_prefetch(p, _MM_HINT_T0);
+                _mm_prefetch(p.add(32), _MM_HINT_T0);
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (triangles, list);
 }
 
 /// A point on the ray `origin + t·dir` a few root sizes before the root box
