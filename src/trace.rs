@@ -627,21 +627,24 @@ impl<'a> Tracer<'a> {
 /// instead of once per triangle.
 #[inline(always)]
 fn prefetch_triangles(triangles: &[[f32; 9]], list: &[u32]) {
-    #[cfg(target_arch = "x86_64")]
     for &prim in list {
-        if let Some(t) = triangles.get(prim as usize) {
-            let p = t.as_ptr() as *const i8;
-            // SAFETY: prefetching has no effect on memory; `p` and `p + 32`
-            // lie in (or one past) the triangle's 36 bytes.
-            unsafe {
-                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-                _mm_prefetch(p, _MM_HINT_T0);
-                _mm_prefetch(p.add(32), _MM_HINT_T0);
-            }
-        }
+        let t = triangles.as_ptr().wrapping_add(prim as usize) as *const u8;
+        prefetch(t);
+        prefetch(t.wrapping_add(32));
+    }
+}
+
+/// A hint to load the cache line holding `p` (any address: nothing is read).
+#[inline(always)]
+fn prefetch<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults and has no visible effect on memory.
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch(p as *const i8, _MM_HINT_T0);
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (triangles, list);
+    let _ = p;
 }
 
 /// A point on the ray `origin + t·dir` a few root sizes before the root box
