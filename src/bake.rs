@@ -1,5 +1,6 @@
 //! Mesh → N-tree → line spaces → `.lsb` bytes, with a report of what it built.
 
+use std::path::Path;
 use std::time::Instant;
 
 use glam::{DVec3, Vec3};
@@ -166,9 +167,23 @@ pub fn available_memory() -> Option<u64> {
 /// it); wider meshes are refused rather than traced wrongly.
 pub const MAX_EXTENT: f64 = (1u64 << 40) as f64;
 
-/// The source content hash stored in a baked file: XXH3-128 of the bytes.
-pub fn source_hash(source: &[u8]) -> [u8; 16] {
-    xxhash_rust::xxh3::xxh3_128(source).to_le_bytes()
+/// The source content hash stored in a baked file: XXH3-128 of the file's
+/// bytes, streamed through a small buffer (a cache check on every run should
+/// not copy the whole source into fresh memory first: that took twice as
+/// long as hashing it).
+pub fn source_hash(path: &Path) -> std::io::Result<[u8; 16]> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut buf = vec![0u8; 1 << 18];
+    let mut h = xxhash_rust::xxh3::Xxh3::new();
+    loop {
+        match file.read(&mut buf) {
+            Ok(0) => return Ok(h.digest128().to_le_bytes()),
+            Ok(k) => h.update(&buf[..k]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
 }
 
 /// Bakes a mesh into `.lsb` bytes. `on_phase` hears the name of each phase as

@@ -113,10 +113,8 @@ fn run_bake(a: BakeArgs) -> Result<String> {
     };
     bar.set_message(format!("reading {}", mesh_path.display()));
     let t = Instant::now();
-    let source =
-        std::fs::read(&mesh_path).with_context(|| format!("reading {}", mesh_path.display()))?;
-    let source_hash = bake::source_hash(&source);
-    drop(source);
+    let source_hash = bake::source_hash(&mesh_path)
+        .with_context(|| format!("reading {}", mesh_path.display()))?;
     let mesh = linespace::mesh::load(&mesh_path)?;
     let load_s = t.elapsed().as_secs_f64();
     let (bytes, report) = bake::bake(&mesh, params, source_hash, &mut |phase| {

@@ -88,9 +88,7 @@ pub fn resolve_part(
     let params = params.unwrap_or_default();
     bake::check_params(params)?;
     let t = Instant::now();
-    let source = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let hash = bake::source_hash(&source);
-    drop(source);
+    let hash = bake::source_hash(path).with_context(|| format!("reading {}", path.display()))?;
     let check_seconds = t.elapsed().as_secs_f64();
     let candidates = candidates(path, part, params, cache_dir);
     for c in &candidates {
