@@ -466,6 +466,9 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
         return true;
     }
     precise float stop_t = early.t - t_shift;
+    // Segments starting inside the root skip the lookups of the children
+    // that hold their start (see the CPU's walk).
+    bool skip_start = early.level >= A.depth && t_start > t_near;
     stack_[0] = make_frame(0u, 0u, base0, t_start, t_end, n);
     uint sp = 0u;
     float best_t = INF;
@@ -510,8 +513,12 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
                         c_in = k;
                     }
                 }
-                int s = shaft_at(A, sp + 1u, cbase, c_near, c_in, t_exit, axis);
-                if (s < 0 || bit_at(shafts, child * A.shaft_words, uint(s))) {
+                bool filled = skip_start && t_in == t_start;
+                if (!filled) {
+                    int s = shaft_at(A, sp + 1u, cbase, c_near, c_in, t_exit, axis);
+                    filled = s < 0 || bit_at(shafts, child * A.shaft_words, uint(s));
+                }
+                if (filled) {
                     if (sp + 1u >= early.level && t_in >= stop_t) {
                         bt = t_in + t_shift;
                         bprim = NO_HIT;

@@ -214,6 +214,8 @@ impl Mailbox {
     }
 }
 
+pub static TESTS: [std::sync::atomic::AtomicU64; 2] =
+    [const { std::sync::atomic::AtomicU64::new(0) }; 2];
 /// Per-ray stepping constants.
 struct Walk {
     pos: [bool; 3],
@@ -395,6 +397,7 @@ impl<'a> Tracer<'a> {
         t_far: f32,
         a_out: usize,
     ) -> bool {
+        TESTS[0].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.shaft_at(w, level, base, t_near, a_in, t_far, a_out)
             .is_none_or(|s| {
                 bit(
@@ -497,6 +500,12 @@ impl<'a> Tracer<'a> {
             }
         }
         let (stop_level, stop_t) = (early.level, early.t - t_shift);
+        // A segment that starts inside the root (a shadow or bounce ray leaving
+        // a surface) starts inside one child per level, whose shaft holds that
+        // surface: the lookup would answer "filled", so it is not made. Only
+        // where no early answer hangs on shaft bits below the root (answers
+        // are then the same either way).
+        let skip_start = use_ls && stop_level >= self.depth && t_start > t_near;
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
         stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
         let mut sp = 0usize;
@@ -563,6 +572,7 @@ impl<'a> Tracer<'a> {
                         }
                     }
                     if !use_ls
+                        || (skip_start && t_in == t_start)
                         || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
                     {
                         if sp + 1 >= stop_level && t_in >= stop_t {
