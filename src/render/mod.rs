@@ -253,10 +253,11 @@ impl Frame {
         }
     }
 
-    /// The frame as 8-bit sRGB.
+    /// The frame as 8-bit sRGB (in parallel: three `powf` a pixel cost about
+    /// a third of a frame's tracing in animations).
     pub fn to_srgb8(&self) -> Vec<[u8; 3]> {
         self.color
-            .iter()
+            .par_iter()
             .map(|c| [srgb8(c.x), srgb8(c.y), srgb8(c.z)])
             .collect()
     }
