@@ -40,57 +40,11 @@ layout(buffer_reference, std430, buffer_reference_align = 8) readonly buffer Par
 layout(push_constant, std430) uniform PushBlock { Push push; };
 
 Params P;
-float INF;
 const float FLT_MAX = 3.40282347e38;
 
-// ---- Arithmetic the CPU does with correct rounding --------------------------
+// ---- Arithmetic the CPU does with correct rounding: fmath.glsl -------------
 
-// f64 → f32 with IEEE round-to-nearest overflow (to ±∞ from 2^128 − 2^103).
-float narrow(double q) {
-    if (abs(q) >= 3.4028235677973366e38lf) {
-        return q > 0.0lf ? INF : -INF;
-    }
-    return float(q);
-}
-
-vec3 narrow3(dvec3 v) { return vec3(narrow(v.x), narrow(v.y), narrow(v.z)); }
-
-// a / b, correctly rounded: the f64 quotient rounded once, then corrected
-// by an ulp if a neighbour leaves a smaller residual |a - q·b| (exact in f64:
-// the product has 48 bits and the difference cancels), since Vulkan does not
-// require f64 division to be correctly rounded.
-float fdiv(float a, float b) {
-    if (b == 0.0) {
-        if (a == 0.0 || isnan(a)) return uintBitsToFloat(0x7fc00000u);
-        bool neg = ((floatBitsToUint(a) ^ floatBitsToUint(b)) >> 31) != 0u;
-        return neg ? -INF : INF;
-    }
-    float q = narrow(double(a) / double(b));
-    if (q == 0.0 || isinf(q) || isnan(q)) return q;
-    uint u = floatBitsToUint(q);
-    float down = uintBitsToFloat(u - 1u), up = uintBitsToFloat(u + 1u);
-    precise double r = abs(double(a) - double(q) * double(b));
-    precise double rd = abs(double(a) - double(down) * double(b));
-    precise double ru = abs(double(a) - double(up) * double(b));
-    if (rd < r) return down;
-    if (ru < r && !isinf(up)) return up;
-    return q;
-}
-
-// sqrt(x), correctly rounded: the f64 root rounded once, then moved by an
-// ulp if x lies beyond the square of a midpoint to a neighbour (midpoints
-// have 25 bits, their squares 50: exact in f64).
-float fsqrt(float x) {
-    float s = narrow(sqrt(double(x)));
-    if (!(s > 0.0) || isinf(s)) return s;
-    uint u = floatBitsToUint(s);
-    float down = uintBitsToFloat(u - 1u), up = uintBitsToFloat(u + 1u);
-    precise double lo = (double(s) + double(down)) * 0.5lf;
-    precise double hi = (double(s) + double(up)) * 0.5lf;
-    if (double(x) < lo * lo) return down;
-    if (double(x) > hi * hi && !isinf(up)) return up;
-    return s;
-}
+#include "fmath.glsl"
 
 bool sign_bit(float x) { return (floatBitsToUint(x) >> 31) != 0u; }
 

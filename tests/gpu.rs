@@ -467,3 +467,91 @@ fn gpu_query_batches_of_several_submissions_match_the_cpu() {
     assert!(found > 500, "{found} hits");
     assert_no_messages(&g);
 }
+
+/// A normal f32 with a random 24-bit significand, sign and an exponent in
+/// `-e..=e`.
+fn random_normal(rng: &mut common::Rng, e: i32) -> f32 {
+    let exp = (rng.below((2 * e + 1) as usize) as i32 - e + 127) as u32;
+    let bits = (rng.next_u64() as u32 & 0x807f_ffff) | (exp << 23);
+    f32::from_bits(bits)
+}
+
+/// The kernel's correctly rounded division and square root (shaders/fmath.glsl)
+/// correct an estimate one ulp off in either direction. On devices whose f64
+/// division and square root are exact (lavapipe) the kernel never needs
+/// that, so the test hands the correction estimates made wrong on purpose.
+#[test]
+fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
+    let Some(dev) = device() else { return };
+    let ctx = dev.context();
+    let mut rng = common::Rng(0x5eed_f3a7);
+    // Operands whose quotients and roots stay far from subnormals (which a
+    // device may flush) and from overflow.
+    let mut pairs: Vec<[f32; 2]> = (0..100_000)
+        .map(|_| [random_normal(&mut rng, 60), random_normal(&mut rng, 60)])
+        .collect();
+    // Quotients next to powers of two and significands of all ones, where an
+    // ulp changes size.
+    for k in 0..2000u32 {
+        let m = f32::from_bits(0x3f80_0000 + k);
+        let n = f32::from_bits(0x3fff_ffff - k);
+        pairs.extend([[1.0, m], [m, 1.0], [n, m], [m, n], [2.0, n], [n * n, n]]);
+    }
+    let bytes: Vec<u8> = pairs
+        .iter()
+        .flatten()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let src = ctx.upload("fmath test pairs", &bytes).unwrap();
+    let dst = ctx
+        .storage("fmath test results", pairs.len() as u64 * 24)
+        .unwrap();
+    let spirv = linespace::gpu::vk::spirv_words(include_bytes!("../shaders/fmath_test.spv"));
+    let kernel = ctx.kernel(&spirv, 20).unwrap();
+    let count = pairs.len() as u32;
+    let mut push = Vec::new();
+    push.extend_from_slice(&src.address().to_le_bytes());
+    push.extend_from_slice(&dst.address().to_le_bytes());
+    push.extend_from_slice(&count.to_le_bytes());
+    let dispatch = linespace::gpu::vk::Dispatch {
+        push,
+        groups: [count.div_ceil(64), 1, 1],
+    };
+    ctx.run(&kernel, &[dispatch]).unwrap();
+    let out: Vec<f32> = ctx
+        .read(&dst)
+        .unwrap()
+        .chunks_exact(4)
+        .map(|w| f32::from_le_bytes([w[0], w[1], w[2], w[3]]))
+        .collect();
+    let m = ctx.take_messages();
+    assert!(m.is_empty(), "validation messages:\n{}", m.join("\n"));
+    let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+    let mut wrong = Vec::new();
+    for (i, &[a, b]) in pairs.iter().enumerate() {
+        for k in 0..3 {
+            let (q, s) = (out[6 * i + k], out[6 * i + 3 + k]);
+            if !same(q, a / b) {
+                wrong.push(format!(
+                    "{a:e} / {b:e}, estimate {} ulp off: {q:e}, want {:e}",
+                    k as i32 - 1,
+                    a / b
+                ));
+            }
+            if !same(s, a.sqrt()) {
+                wrong.push(format!(
+                    "sqrt {a:e}, estimate {} ulp off: {s:e}, want {:e}",
+                    k as i32 - 1,
+                    a.sqrt()
+                ));
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "{} of {} results differ from the CPU's, e.g.:\n{}",
+        wrong.len(),
+        6 * pairs.len(),
+        wrong[..wrong.len().min(10)].join("\n")
+    );
+}

@@ -1,6 +1,6 @@
 //! The committed shader sources and SPIR-V are current: `shaders/layout.glsl`
 //! is what the Rust records generate, every `shaders/*.spv` was built from
-//! today's sources (digests in `shaders/build.txt`), and where the installed
+//! today's sources and includes (digests in `shaders/build.txt`), and where the installed
 //! glslc is the one recorded there, rebuilding (glslc, then the float-controls
 //! patch) gives the committed bytes.
 //! `LINESPACE_BLESS=1` rewrites all of it instead (`tools/build-shaders.sh`).
@@ -32,10 +32,20 @@ fn layout_glsl_matches_the_rust_records() {
     );
 }
 
-/// The shader sources, sorted, and a digest of each with the shared layout.
+/// The shader sources, sorted, and a digest of each with the shared includes
+/// (every `*.glsl`, sorted).
 fn sources() -> Vec<(PathBuf, String)> {
     let dir = shaders();
-    let layout = std::fs::read(dir.join("layout.glsl")).unwrap();
+    let mut includes: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "glsl"))
+        .collect();
+    includes.sort();
+    let layout: Vec<u8> = includes
+        .iter()
+        .flat_map(|p| std::fs::read(p).unwrap())
+        .collect();
     let mut v: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
