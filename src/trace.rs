@@ -214,8 +214,6 @@ impl Mailbox {
     }
 }
 
-pub static TESTS: [std::sync::atomic::AtomicU64; 2] =
-    [const { std::sync::atomic::AtomicU64::new(0) }; 2];
 /// Per-ray stepping constants.
 struct Walk {
     pos: [bool; 3],
@@ -397,7 +395,6 @@ impl<'a> Tracer<'a> {
         t_far: f32,
         a_out: usize,
     ) -> bool {
-        TESTS[0].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.shaft_at(w, level, base, t_near, a_in, t_far, a_out)
             .is_none_or(|s| {
                 bit(
