@@ -45,9 +45,7 @@ struct TlasNode {
 
 struct Placed {
     float to_local[12];
-    float bmin[3];
-    float bmax[3];
-}; // 72 bytes
+}; // 48 bytes
 
 struct AssetRecord {
     uint64_t children;

@@ -464,6 +464,15 @@ impl Tlas {
         }
     }
 
+    /// The instances' boxes as stored in the leaves (index = instance id).
+    pub fn instance_boxes(&self) -> Vec<Aabb> {
+        let mut out = vec![Aabb::empty(); self.len];
+        for n in self.nodes.iter().filter(|n| n.count != 0) {
+            out[n.a as usize] = n.aabb();
+        }
+        out
+    }
+
     /// Number of instances.
     pub fn len(&self) -> usize {
         self.len

@@ -193,7 +193,7 @@ fn adversarial_rays(world: &World, rng: &mut common::Rng) -> Vec<RayRecord> {
             push(o, d, rng.range(0.0, 5.0), rng.range(5.0, 20.0));
         }
     }
-    let boxes: Vec<_> = world.placed.iter().map(|p| p.bounds).collect();
+    let boxes = world.tlas.instance_boxes();
     let axes = [Vec3::X, Vec3::Y, Vec3::Z, -Vec3::X, -Vec3::Y, -Vec3::Z];
     for k in 0..600 {
         let b = boxes[rng.below(boxes.len())];

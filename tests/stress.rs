@@ -1600,10 +1600,10 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
             scenes.add(1);
             let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
             let mut failures = Vec::new();
+            let boxes = world.tlas.instance_boxes();
             for (k, inst) in scene.instances.iter().enumerate() {
                 let tris = scene.assets[inst.asset as usize].asset.view().triangles;
-                let p = &world.placed[k];
-                let size = (p.bounds.max - p.bounds.min).max_element();
+                let size = (boxes[k].max - boxes[k].min).max_element();
                 for _ in 0..24 {
                     let t = &tris[rng.below(tris.len())];
                     let (mut a, mut b) = (rng.f32(), rng.f32());

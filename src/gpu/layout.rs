@@ -220,14 +220,7 @@ fn records() -> Vec<Record> {
                 ("count", "uint", 1, count),
             ]
         ),
-        rec!(
-            Placed,
-            [
-                ("to_local", "float", 12, to_local),
-                ("bmin", "float", 3, bounds.min),
-                ("bmax", "float", 3, bounds.max),
-            ]
-        ),
+        rec!(Placed, [("to_local", "float", 12, to_local),]),
         rec!(
             AssetRecord,
             [

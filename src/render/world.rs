@@ -41,15 +41,15 @@ pub struct SceneHit {
     pub v: f32,
 }
 
-/// An instance placed at one frame: what each ray needs, kept small (72
-/// bytes) because scenes hold thousands; the forward transform for shading is
-/// recomputed per hit from the instance. The GPU backend uploads it as is.
+/// An instance placed at one frame: what each ray needs, kept small (48
+/// bytes) because scenes hold thousands; its world box lives in the top
+/// level's leaf, and the forward transform for shading is recomputed per hit
+/// from the instance. The GPU backend uploads it as is.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Placed {
     /// World → asset frame, rows of a 3×4 matrix.
     pub to_local: [[f32; 4]; 3],
-    pub bounds: Aabb,
 }
 
 /// The flattened scene of the global baseline.
@@ -80,8 +80,9 @@ pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
 }
 
 impl Placed {
-    /// Places `asset` with the source → world map `m`.
-    pub fn new(asset: &Asset, m: DAffine3) -> Placed {
+    /// Places `asset` with the source → world map `m`; also returns the
+    /// world box of its triangles (for the top level).
+    pub fn new(asset: &Asset, m: DAffine3) -> (Placed, Aabb) {
         let h = asset.view().header;
         let m = asset_to_world(asset, m);
         let inv = m.inverse();
@@ -111,7 +112,7 @@ impl Placed {
         let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
         bounds.min -= Vec3::splat(pad);
         bounds.max += Vec3::splat(pad);
-        Placed { to_local, bounds }
+        (Placed { to_local }, bounds)
     }
 
     fn point(&self, p: Vec3) -> Vec3 {
@@ -137,9 +138,10 @@ impl Placed {
     }
 }
 
-/// Places every instance of `scene` at `frame`; an instance whose motion
-/// makes its transform singular or not finite there is an error.
-pub fn place(scene: &Scene, frame: f64) -> Result<Vec<Placed>> {
+/// Places every instance of `scene` at `frame`, with its world box; an
+/// instance whose motion makes its transform singular or not finite there is
+/// an error.
+pub fn place(scene: &Scene, frame: f64) -> Result<(Vec<Placed>, Vec<Aabb>)> {
     scene
         .instances
         .iter()
@@ -201,8 +203,7 @@ impl<'a> World<'a> {
         frame: f64,
         global: Option<GlobalBake>,
     ) -> Result<World<'a>> {
-        let placed = place(scene, frame)?;
-        let boxes: Vec<Aabb> = placed.iter().map(|p| p.bounds).collect();
+        let (placed, boxes) = place(scene, frame)?;
         Ok(World {
             mode,
             scene,
@@ -241,9 +242,9 @@ impl<'a> World<'a> {
     /// Moves every instance to `frame`: transforms, boxes and a top-level
     /// refit; nothing is re-baked (the global mode passes its new bake).
     pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) -> Result<()> {
-        self.placed = place(self.scene, frame)?;
+        let (placed, boxes) = place(self.scene, frame)?;
+        self.placed = placed;
         self.frame = frame;
-        let boxes: Vec<Aabb> = self.placed.iter().map(|p| p.bounds).collect();
         self.tlas.refit(&boxes);
         if global.is_some() {
             self.global = global;
