@@ -1,8 +1,8 @@
 #version 460
-// Checks fmath.glsl's ulp corrections: for each input pair (a, b) and each
-// offset k in {-1, 0, 1}, the quotient and the square root from estimates k
-// ulps off the f64 ones (tests/gpu.rs compares them with the CPU's a / b and
-// sqrt(a)).
+// Checks fmath.glsl: for each operand pair (a, b), the quotient a / b and the
+// root sqrt(|a|) from estimates k ulps off the f64 ones (k = -3..3), then
+// from the kernel's own fdiv and fsqrt (tests/gpu.rs compares all sixteen
+// with the CPU's correctly rounded results).
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #extension GL_GOOGLE_include_directive : require
@@ -33,10 +33,14 @@ void main() {
         return;
     }
     vec2 ab = Pairs(pc.src).v[i];
+    float x = abs(ab.x);
     float q = narrow(double(ab.x) / double(ab.y));
-    float s = narrow(sqrt(double(ab.x)));
-    for (int k = -1; k <= 1; k++) {
-        Results(pc.dst).v[6u * i + uint(k + 1)] = fdiv_from(ab.x, ab.y, off(q, k));
-        Results(pc.dst).v[6u * i + 3u + uint(k + 1)] = fsqrt_from(ab.x, off(s, k));
+    float s = narrow(sqrt(double(x)));
+    uint o = 16u * i;
+    for (int k = -3; k <= 3; k++) {
+        Results(pc.dst).v[o + uint(k + 3)] = fdiv_from(ab.x, ab.y, off(q, k));
+        Results(pc.dst).v[o + 8u + uint(k + 3)] = fsqrt_from(x, off(s, k));
     }
+    Results(pc.dst).v[o + 7u] = fdiv(ab.x, ab.y);
+    Results(pc.dst).v[o + 15u] = fsqrt(x);
 }

@@ -5,8 +5,9 @@
 // Parity rules: every float expression whose rounding matters is `precise`
 // (no fused multiply-add the CPU does not do); divisions and square roots,
 // which Vulkan does not require to be correctly rounded, are done in double
-// precision, rounded once and corrected by an ulp from an exact residual, so
-// they are correctly rounded whatever the device's f64 accuracy. Only
+// precision, rounded once and corrected an ulp at a time from an exact
+// residual (fmath.glsl), so they are correctly rounded with the f64 accuracy
+// Vulkan promises (single precision's, a few f32 ulps). Only
 // multiplication, addition and comparisons are left in float, which Vulkan
 // rounds as IEEE.
 //
@@ -421,7 +422,8 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
     }
     precise float stop_t = early.t - t_shift;
     // Segments starting inside the root skip the lookups of the children
-    // that hold their start (see the CPU's walk).
+    // that hold their start: "filled" is always a correct answer, and no
+    // early answer can come from below the root here (see the CPU's walk).
     bool skip_start = early.level >= A.depth && t_start > t_near;
     stack_[0] = make_frame(0u, 0u, base0, t_start, t_end, n);
     uint sp = 0u;

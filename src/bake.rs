@@ -414,3 +414,22 @@ pub fn human_bytes(b: u64) -> String {
         format!("{b} B")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// The streamed hash is XXH3-128 of the whole file, across buffer
+    /// boundaries and an odd tail.
+    #[test]
+    fn source_hash_is_xxh3_128_of_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for len in [0usize, 1, 240, 241, 1 << 18, (1 << 18) + 1, 600 * 1024 + 13] {
+            let bytes: Vec<u8> = (0..len)
+                .map(|i| ((i * 2_654_435_761usize) >> 13) as u8)
+                .collect();
+            let path = dir.path().join(format!("m{len}.obj"));
+            std::fs::write(&path, &bytes).unwrap();
+            let want = xxhash_rust::xxh3::xxh3_128(&bytes).to_le_bytes();
+            assert_eq!(super::source_hash(&path).unwrap(), want, "{len} bytes");
+        }
+    }
+}

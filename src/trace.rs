@@ -7,7 +7,8 @@
 //! a child (entry face, exit face and the two points) falls out of the parent's
 //! DDA state. Before a filled inner child is entered its line space is asked
 //! whether the shaft holding that chord contains any geometry; an empty shaft
-//! proves the ray misses everything in the child.
+//! proves the ray misses everything in the child. (Not asked for the children
+//! that hold the start of a segment starting inside the root: see `walk`.)
 //!
 //! Robustness: directions are scaled by a power of two (exact) and components
 //! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
@@ -497,11 +498,14 @@ impl<'a> Tracer<'a> {
             }
         }
         let (stop_level, stop_t) = (early.level, early.t - t_shift);
-        // A segment that starts inside the root (a shadow or bounce ray leaving
-        // a surface) starts inside one child per level, whose shaft holds that
-        // surface: the lookup would answer "filled", so it is not made. Only
-        // where no early answer hangs on shaft bits below the root (answers
-        // are then the same either way).
+        // A segment that starts inside the root starts inside one child per
+        // level; for a shadow or bounce ray leaving a surface, that child's
+        // shaft holds the surface, so its lookup would answer "filled" and is
+        // not made. Answering "filled" is always correct (only work changes),
+        // but early answers hang on shaft bits, so this holds only where none
+        // can come from below the root. It also skips the start children of
+        // rays from inside a root box through empty space (a camera inside
+        // Sponza), whose lookups may have been empty.
         let skip_start = use_ls && stop_level >= self.depth && t_start > t_near;
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
         stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
@@ -643,12 +647,12 @@ fn prefetch_triangles(triangles: &[[f32; 9]], list: &[u32]) {
 
 /// A hint to load the cache line holding `p` (any address: nothing is read).
 #[inline(always)]
-fn prefetch<T>(p: *const T) {
+fn prefetch(p: *const u8) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: a prefetch never faults and has no visible effect on memory.
     unsafe {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        _mm_prefetch(p as *const i8, _MM_HINT_T0);
+        _mm_prefetch(p.cast::<i8>(), _MM_HINT_T0);
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;

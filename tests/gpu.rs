@@ -477,9 +477,12 @@ fn random_normal(rng: &mut common::Rng, e: i32) -> f32 {
 }
 
 /// The kernel's correctly rounded division and square root (shaders/fmath.glsl)
-/// correct an estimate one ulp off in either direction. On devices whose f64
-/// division and square root are exact (lavapipe) the kernel never needs
-/// that, so the test hands the correction estimates made wrong on purpose.
+/// correct estimates a few ulps off, as Vulkan's f64 accuracy allows. On
+/// devices whose f64 division and square root are exact (lavapipe) the kernel
+/// never needs that, so the test hands the correction estimates made wrong on
+/// purpose (up to 3 ulps either way from the device's own f64 results, which
+/// it takes to be within an ulp), and checks the kernel's `fdiv` and `fsqrt`
+/// themselves, special operands included.
 #[test]
 fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
     let Some(dev) = device() else { return };
@@ -497,6 +500,26 @@ fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
         let n = f32::from_bits(0x3fff_ffff - k);
         pairs.extend([[1.0, m], [m, 1.0], [n, m], [m, n], [2.0, n], [n * n, n]]);
     }
+    let ordinary = pairs.len();
+    // Zeros, infinities, NaN and overflow: only `fdiv` and `fsqrt` are
+    // checked on these (an estimate "ulps off" means nothing there).
+    let (inf, nan, max) = (f32::INFINITY, f32::NAN, f32::MAX);
+    pairs.extend([
+        [1.0, 0.0],
+        [-1.0, 0.0],
+        [1.0, -0.0],
+        [0.0, 0.0],
+        [0.0, 5.0],
+        [-0.0, 5.0],
+        [nan, 1.0],
+        [1.0, nan],
+        [inf, 2.0],
+        [2.0, -inf],
+        [inf, inf],
+        [max, 0.5],
+        [-max, 0.25],
+        [max, 2.0],
+    ]);
     let bytes: Vec<u8> = pairs
         .iter()
         .flatten()
@@ -504,7 +527,7 @@ fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
         .collect();
     let src = ctx.upload("fmath test pairs", &bytes).unwrap();
     let dst = ctx
-        .storage("fmath test results", pairs.len() as u64 * 24)
+        .storage("fmath test results", pairs.len() as u64 * 64)
         .unwrap();
     let spirv = linespace::gpu::vk::spirv_words(include_bytes!("../shaders/fmath_test.spv"));
     let kernel = ctx.kernel(&spirv, 20).unwrap();
@@ -526,32 +549,45 @@ fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
         .collect();
     let m = ctx.take_messages();
     assert!(m.is_empty(), "validation messages:\n{}", m.join("\n"));
+    // Bit for bit; a NaN only where the CPU's answer is one too.
     let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
-    let mut wrong = Vec::new();
+    let (mut wrong, mut checked, mut nans) = (Vec::new(), 0usize, 0usize);
     for (i, &[a, b]) in pairs.iter().enumerate() {
-        for k in 0..3 {
-            let (q, s) = (out[6 * i + k], out[6 * i + 3 + k]);
-            if !same(q, a / b) {
+        let (q, r) = (a / b, a.abs().sqrt());
+        let slots: &[usize] = if i < ordinary {
+            &[0, 1, 2, 3, 4, 5, 6, 7]
+        } else {
+            &[7]
+        };
+        for &k in slots {
+            let what = if k == 7 {
+                "the kernel's own".to_string()
+            } else {
+                format!("{} ulp off", k as i32 - 3)
+            };
+            let (gq, gr) = (out[16 * i + k], out[16 * i + 8 + k]);
+            checked += 2;
+            nans += q.is_nan() as usize + r.is_nan() as usize;
+            if !same(gq, q) {
                 wrong.push(format!(
-                    "{a:e} / {b:e}, estimate {} ulp off: {q:e}, want {:e}",
-                    k as i32 - 1,
-                    a / b
+                    "{a:e} / {b:e}, estimate {what}: {gq:e}, want {q:e}"
                 ));
             }
-            if !same(s, a.sqrt()) {
+            if !same(gr, r) {
                 wrong.push(format!(
-                    "sqrt {a:e}, estimate {} ulp off: {s:e}, want {:e}",
-                    k as i32 - 1,
-                    a.sqrt()
+                    "sqrt {:e}, estimate {what}: {gr:e}, want {r:e}",
+                    a.abs()
                 ));
             }
         }
     }
+    // The random operands' roots are real: NaN answers come from the special
+    // operands alone.
+    assert!(nans <= 8, "{nans} NaN answers");
     assert!(
         wrong.is_empty(),
-        "{} of {} results differ from the CPU's, e.g.:\n{}",
+        "{} of {checked} results differ from the CPU's, e.g.:\n{}",
         wrong.len(),
-        6 * pairs.len(),
         wrong[..wrong.len().min(10)].join("\n")
     );
 }

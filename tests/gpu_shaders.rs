@@ -42,10 +42,14 @@ fn sources() -> Vec<(PathBuf, String)> {
         .filter(|p| p.extension().is_some_and(|e| e == "glsl"))
         .collect();
     includes.sort();
-    let layout: Vec<u8> = includes
-        .iter()
-        .flat_map(|p| std::fs::read(p).unwrap())
-        .collect();
+    // Each include's name and length, then its bytes.
+    let mut layout = Vec::new();
+    for p in &includes {
+        let bytes = std::fs::read(p).unwrap();
+        layout.extend_from_slice(p.file_name().unwrap().as_encoded_bytes());
+        layout.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+        layout.extend_from_slice(&bytes);
+    }
     let mut v: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -127,7 +131,7 @@ fn spirv_is_built_from_the_sources() {
     // The sources the SPIR-V was built from are today's.
     assert!(
         record(&recorded_version, &sources) == recorded,
-        "{} is stale (a shader or layout.glsl changed): run tools/build-shaders.sh",
+        "{} is stale (a shader or an include changed): run tools/build-shaders.sh",
         build.display()
     );
     match version {

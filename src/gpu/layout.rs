@@ -220,7 +220,7 @@ fn records() -> Vec<Record> {
                 ("count", "uint", 1, count),
             ]
         ),
-        rec!(Placed, [("to_local", "float", 12, to_local),]),
+        rec!(Placed, [("to_local", "float", 12, to_local)]),
         rec!(
             AssetRecord,
             [
