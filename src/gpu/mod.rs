@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::{bail, Context as _, Result};
 use glam::Vec3;
 
-use crate::render::world::{asset_to_world, Mode, World};
+use crate::render::world::{Mode, World};
 use crate::render::{Frame, Pinhole};
 use crate::scene::{Camera, Light};
 use crate::tlas::TlasKind;
@@ -499,14 +499,8 @@ impl GpuScene {
 
 /// Per instance, asset frame → world as 12 doubles (glam's column order).
 fn to_world(world: &World) -> Vec<[f64; 12]> {
-    let scene = world.scene();
-    scene
-        .instances
-        .iter()
-        .map(|i| {
-            asset_to_world(&scene.assets[i.asset as usize].asset, i.at(world.frame()))
-                .to_cols_array()
-        })
+    (0..world.placed.len())
+        .map(|i| world.to_world(i).to_cols_array())
         .collect()
 }
 

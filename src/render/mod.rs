@@ -8,7 +8,7 @@ pub mod world;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use glam::Vec3;
+use glam::{DAffine3, Vec3};
 use rayon::prelude::*;
 
 use crate::scene::{Camera, Light};
@@ -93,7 +93,14 @@ impl World<'_> {
     /// exact) and carried to the world; the bound covers that interpolation
     /// and both transforms, scaled by the instance's stretch.
     pub fn surface(&self, hit: &SceneHit, dir: Vec3) -> Surface {
-        let (local, normal, m) = self.triangle(hit);
+        self.surface_at(hit, dir, &self.to_world(hit.instance as usize))
+    }
+
+    /// [`Self::surface`] with the hit instance's [`World::to_world`] `m`
+    /// (the renderer keeps the last one: neighbouring pixels mostly hit the
+    /// same instance, and an animated one's transform costs a rotation).
+    pub fn surface_at(&self, hit: &SceneHit, dir: Vec3, m: &DAffine3) -> Surface {
+        let (local, normal) = self.triangle(hit);
         let pl = local[0] + (local[1] - local[0]) * hit.u + (local[2] - local[0]) * hit.v;
         let point = m.transform_point3(pl.as_dvec3()).as_vec3();
         let m_local = local
@@ -139,6 +146,7 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
         .enumerate()
         .map(|(y, ((color, hits), shadowed))| {
             let mut shadow_rays = 0u64;
+            let mut last: Option<(u32, DAffine3)> = None;
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
                 let Some(hit) = world.closest_hit(o, d, 0.0, f32::INFINITY)? else {
@@ -146,7 +154,12 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
                     continue;
                 };
                 hits[x] = Some((hit.instance, hit.prim));
-                let s = world.surface(&hit, d);
+                let m = match last {
+                    Some((i, m)) if i == hit.instance => m,
+                    _ => world.to_world(hit.instance as usize),
+                };
+                last = Some((hit.instance, m));
+                let s = world.surface_at(&hit, d, &m);
                 let inst = &scene.instances[hit.instance as usize];
                 let albedo = scene.materials[inst.material as usize];
                 let mut c = albedo * scene.ambient;

@@ -79,6 +79,12 @@ pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
     m * DAffine3::from_translation(DVec3::from(asset.view().header.frame_offset))
 }
 
+/// Instance `i`'s asset frame → world transform at `frame`.
+pub fn instance_to_world(scene: &Scene, i: usize, frame: f64) -> DAffine3 {
+    let inst = &scene.instances[i];
+    asset_to_world(&scene.assets[inst.asset as usize].asset, inst.at(frame))
+}
+
 impl Placed {
     /// Places `asset` with the source → world map `m`; also returns the
     /// world box of its triangles (for the top level).
@@ -165,11 +171,10 @@ pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBa
     place(scene, frame)?;
     let mut mesh = TriMesh::default();
     let mut first = Vec::with_capacity(scene.instances.len() + 1);
-    for inst in &scene.instances {
+    for (i, inst) in scene.instances.iter().enumerate() {
         first.push(mesh.triangles.len() as u32);
-        let a = &scene.assets[inst.asset as usize].asset;
-        let v = a.view();
-        let m = asset_to_world(a, inst.at(frame));
+        let v = scene.assets[inst.asset as usize].asset.view();
+        let m = instance_to_world(scene, i, frame);
         // Dropped triangles are stored as zeros: they stay degenerate here,
         // so global indices line up with each asset's.
         for t in v.triangles.iter() {
@@ -487,20 +492,19 @@ impl<'a> World<'a> {
         }
     }
 
-    /// The hit triangle's corners in its asset's frame, its unit geometric
-    /// normal in the world, and the asset frame → world transform.
-    pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3, DAffine3) {
+    /// The hit triangle's corners in its asset's frame and its unit
+    /// geometric normal in the world.
+    pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3) {
         let i = hit.instance as usize;
-        let inst = &self.scene.instances[i];
-        let asset = &self.scene.assets[inst.asset as usize].asset;
-        let t = &asset.view().triangles[hit.prim as usize];
+        let t = &self.asset_of(i).view().triangles[hit.prim as usize];
         let local = [0, 1, 2].map(|k| Vec3::new(t[3 * k], t[3 * k + 1], t[3 * k + 2]));
         let n = self.placed[i].normal((local[1] - local[0]).cross(local[2] - local[0]));
-        (
-            local,
-            n.normalize_or_zero(),
-            asset_to_world(asset, inst.at(self.frame)),
-        )
+        (local, n.normalize_or_zero())
+    }
+
+    /// Instance `i`'s asset frame → world transform at this frame.
+    pub fn to_world(&self, i: usize) -> DAffine3 {
+        instance_to_world(self.scene, i, self.frame)
     }
 }
 
