@@ -715,19 +715,35 @@ fn write_closest(
     }
 }
 
-/// Ray queries on the GPU, answered as the CPU answers them: one batch of
-/// the rays up to the first bad line, then that line's error. `offset` is
-/// subtracted from origins (an asset's frame offset); answers name the
-/// instance only `for_scene`.
-fn gpu_rays(
+/// Ray queries on the GPU, answered as the CPU answers them: batches of at
+/// most one submission's rays as they are read (so memory stays bounded and
+/// answers start before the input ends), up to the first bad line, then that
+/// line's error. `offset` is subtracted from origins (an asset's frame
+/// offset); answers name the instance only `for_scene`.
+fn gpu_rays<W: Write>(
     device: Device,
     world: &World,
     stdin: impl BufRead,
-    out: &mut impl Write,
+    out: &mut W,
     any_hit: bool,
     offset: [f64; 3],
     for_scene: bool,
 ) -> Result<()> {
+    let mut g = GpuScene::new(device, world)?;
+    let mut answer = |batch: &mut Vec<RayRecord>, out: &mut W| -> Result<()> {
+        let rays = std::mem::take(batch);
+        let (hits, _) = g.trace(&rays, any_hit.then_some(Shadow::Exact))?;
+        for h in hits {
+            if any_hit {
+                write_any(out, h.instance == 1)?;
+            } else {
+                let hit = (h.instance != linespace::gpu::layout::NO_HIT)
+                    .then(|| (h.t, for_scene.then_some(h.instance), h.prim, h.u, h.v));
+                write_closest(out, hit)?;
+            }
+        }
+        Ok(())
+    };
     let mut batch = Vec::new();
     let bad = for_each_ray(stdin, offset, |lineno, ray| {
         ray.check()
@@ -738,19 +754,12 @@ fn gpu_rays(
             dir: ray.dir.into(),
             tmax: ray.tmax,
         });
+        if batch.len() == linespace::gpu::SUBMIT_ITEMS as usize {
+            answer(&mut batch, out)?;
+        }
         Ok(())
     });
-    let mut g = GpuScene::new(device, world)?;
-    let (hits, _) = g.trace(&batch, any_hit.then_some(Shadow::Exact))?;
-    for h in hits {
-        if any_hit {
-            write_any(out, h.instance == 1)?;
-        } else {
-            let hit = (h.instance != linespace::gpu::layout::NO_HIT)
-                .then(|| (h.t, for_scene.then_some(h.instance), h.prim, h.u, h.v));
-            write_closest(out, hit)?;
-        }
-    }
+    answer(&mut batch, out)?;
     report_validation(&g);
     out.flush()?;
     bad

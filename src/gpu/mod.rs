@@ -29,7 +29,7 @@ const TRACE_SPV: &[u8] = include_bytes!("../../shaders/trace.spv");
 
 /// Pixels or rays per submission: small enough that a slow device finishes
 /// each well within the context's timeout, large enough to fill a big GPU.
-const SUBMIT_ITEMS: u32 = 1 << 20;
+pub const SUBMIT_ITEMS: u32 = 1 << 20;
 
 /// Device memory held, by what it holds.
 #[derive(Debug, Clone, Default)]
