@@ -160,6 +160,8 @@ pub struct Tracer<'a> {
     root_size: f32,
     accel: Accel,
     solid: Option<&'a [u32]>,
+    /// Whether leaves hold [`LARGE_LEAF`] or more references on average.
+    large_leaves: bool,
 }
 
 /// Early answers a shadow walk may give (see [`Shadow`]): "blocked" at a
@@ -196,14 +198,36 @@ struct Frame {
 /// Size of the ring of recently tested triangles (a power of two).
 pub(crate) const MAILBOX: usize = 8;
 
-/// The last triangles a ray tested (a small ring; `u32::MAX` is empty).
-struct Mailbox {
+/// Slots of the mailbox for assets with large leaves (a power of two).
+const MAIL_SLOTS: usize = 64;
+
+/// Leaves holding this many triangle references on average take the
+/// direct-mapped mailbox: there a ray tests dozens of triangles, and repeats
+/// across neighbouring leaves fall out of a ring of 8 before they recur.
+const LARGE_LEAF: u64 = 8;
+
+/// The triangles a ray tested recently.
+trait Mailbox {
+    fn new() -> Self;
+    /// Whether `prim` was tested recently; records it if not.
+    fn seen(&mut self, prim: u32) -> bool;
+}
+
+/// The last `MAILBOX` triangles tested, in a ring (`u32::MAX` is empty).
+struct Ring {
     ids: [u32; MAILBOX],
     next: usize,
 }
 
-impl Mailbox {
-    /// Whether `prim` was tested recently; records it if not.
+impl Mailbox for Ring {
+    #[inline(always)]
+    fn new() -> Self {
+        Ring {
+            ids: [u32::MAX; MAILBOX],
+            next: 0,
+        }
+    }
+
     #[inline(always)]
     fn seen(&mut self, prim: u32) -> bool {
         if self.ids.contains(&prim) {
@@ -211,6 +235,31 @@ impl Mailbox {
         }
         self.ids[self.next & (MAILBOX - 1)] = prim;
         self.next += 1;
+        false
+    }
+}
+
+/// Triangles tested, one slot per `prim mod MAIL_SLOTS` (`u32::MAX` is
+/// empty): a repeat is missed only when another triangle took its slot.
+struct DirectMapped {
+    ids: [u32; MAIL_SLOTS],
+}
+
+impl Mailbox for DirectMapped {
+    #[inline(always)]
+    fn new() -> Self {
+        DirectMapped {
+            ids: [u32::MAX; MAIL_SLOTS],
+        }
+    }
+
+    #[inline(always)]
+    fn seen(&mut self, prim: u32) -> bool {
+        let slot = &mut self.ids[prim as usize & (MAIL_SLOTS - 1)];
+        if *slot == prim {
+            return true;
+        }
+        *slot = prim;
         false
     }
 }
@@ -240,6 +289,7 @@ impl<'a> Tracer<'a> {
             root_size: h.root_size,
             accel,
             solid: None,
+            large_leaves: u64::from(h.leaf_refs) >= LARGE_LEAF * u64::from(h.leaves.max(1)),
         }
     }
 
@@ -326,7 +376,7 @@ impl<'a> Tracer<'a> {
         leaf: usize,
         s: &Setup,
         best: &mut Option<(f32, u32, f32, f32)>,
-        mail: &mut Mailbox,
+        mail: &mut impl Mailbox,
     ) -> bool {
         let v = &self.view;
         let (a, b) = (
@@ -407,6 +457,19 @@ impl<'a> Tracer<'a> {
 
     /// The tree walk; an `early` answer ends it as a hit with `prim = u32::MAX`.
     fn walk<const ANY: bool>(&self, s: &Setup, early: Early) -> Option<(f32, u32, f32, f32)> {
+        if self.large_leaves {
+            self.walk_with::<ANY, DirectMapped>(s, early)
+        } else {
+            self.walk_with::<ANY, Ring>(s, early)
+        }
+    }
+
+    /// [`Self::walk`] with the mailbox `M`.
+    fn walk_with<const ANY: bool, M: Mailbox>(
+        &self,
+        s: &Setup,
+        early: Early,
+    ) -> Option<(f32, u32, f32, f32)> {
         let n = self.n;
         let nf = n as f32;
         let use_ls = self.accel == Accel::LineSpace;
@@ -512,10 +575,7 @@ impl<'a> Tracer<'a> {
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
-        let mut mail = Mailbox {
-            ids: [u32::MAX; MAILBOX],
-            next: 0,
-        };
+        let mut mail = M::new();
         let nn = n as i32;
         loop {
             let f = &mut stack[sp];
