@@ -94,14 +94,35 @@ impl Prepared {
     /// triangles are never both missed.
     #[inline(always)]
     pub fn intersect(&self, v: &[f32; 9], tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
-        let (kx, ky, kz) = (self.kx, self.ky, self.kz);
+        self.intersect_with(v, tmin, tmax, self.axis_order())
+    }
+
+    /// The ray's axis order, read at run time.
+    pub(crate) fn axis_order(&self) -> impl AxisOrder {
+        RuntimeAxes(self.kx, self.ky, self.kz)
+    }
+
+    /// [`Self::intersect`] with the axis order given by `axes`: this ray's
+    /// (from [`Self::axis_order`] or [`with_axes`]), so the vertex offsets
+    /// can be constants.
+    #[inline(always)]
+    pub(crate) fn intersect_with(
+        &self,
+        v: &[f32; 9],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> Option<(f32, f32, f32)> {
+        let (kx, ky, kz) = axes.get();
+        debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
         let o = self.origin;
         let (ox, oy, oz) = (o[kx], o[ky], o[kz]);
         // Vertex i's coordinates relative to the origin, permuted so the
         // direction's dominant axis is z.
         let vert = |i: usize| {
-            // SAFETY: kx, ky, kz are private and set to a permutation of 0..3 in
-            // `new`, so 3·i + k < 9 for i < 3.
+            // SAFETY: an `AxisOrder` is a permutation of 0..3 (its two
+            // implementations are below and private to this module), so
+            // 3·i + k < 9 for i < 3.
             unsafe {
                 (
                     *v.get_unchecked(3 * i + kx) - ox,
@@ -146,6 +167,75 @@ impl Prepared {
         Some((t, vv * inv, w * inv))
     }
 }
+
+/// The permutation `(kx, ky, kz)` of the watertight test: z is the ray's
+/// dominant axis, and x, y are swapped for a negative one.
+pub(crate) trait AxisOrder: Copy + private::Sealed {
+    fn get(self) -> (usize, usize, usize);
+}
+
+mod private {
+    pub trait Sealed {}
+}
+
+/// The order as a ray's fields (set only by [`Prepared::new`]).
+#[derive(Clone, Copy)]
+struct RuntimeAxes(usize, usize, usize);
+
+impl private::Sealed for RuntimeAxes {}
+impl AxisOrder for RuntimeAxes {
+    #[inline(always)]
+    fn get(self) -> (usize, usize, usize) {
+        (self.0, self.1, self.2)
+    }
+}
+
+/// The order as constants (made only by [`with_axes`], from a ray's).
+#[derive(Clone, Copy)]
+pub(crate) struct Axes<const X: usize, const Y: usize, const Z: usize>;
+
+impl<const X: usize, const Y: usize, const Z: usize> private::Sealed for Axes<X, Y, Z> {}
+impl<const X: usize, const Y: usize, const Z: usize> AxisOrder for Axes<X, Y, Z> {
+    #[inline(always)]
+    fn get(self) -> (usize, usize, usize) {
+        (X, Y, Z)
+    }
+}
+
+/// Runs `$body` with `$axes` bound to ray `$pr`'s axis order as an [`Axes`]
+/// of constants: one specialised copy of `$body` per order.
+macro_rules! with_axes {
+    ($pr:expr, |$axes:ident| $body:expr) => {
+        match $pr.axis_order().get() {
+            (1, 2, 0) => {
+                let $axes = $crate::geom::Axes::<1, 2, 0>;
+                $body
+            }
+            (2, 1, 0) => {
+                let $axes = $crate::geom::Axes::<2, 1, 0>;
+                $body
+            }
+            (2, 0, 1) => {
+                let $axes = $crate::geom::Axes::<2, 0, 1>;
+                $body
+            }
+            (0, 2, 1) => {
+                let $axes = $crate::geom::Axes::<0, 2, 1>;
+                $body
+            }
+            (0, 1, 2) => {
+                let $axes = $crate::geom::Axes::<0, 1, 2>;
+                $body
+            }
+            // (1, 0, 2): `Prepared::new` makes no other order.
+            _ => {
+                let $axes = $crate::geom::Axes::<1, 0, 2>;
+                $body
+            }
+        }
+    };
+}
+pub(crate) use with_axes;
 
 /// `floor(log2(m))` for a positive finite `m` (subnormals included).
 fn exponent(m: f32) -> i32 {

@@ -23,7 +23,7 @@
 use glam::Vec3;
 
 use crate::format::{AssetView, MAX_DEPTH};
-use crate::geom::{Prepared, RayError};
+use crate::geom::{with_axes, AxisOrder, Prepared, RayError};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
 use crate::solid::SolidShafts;
 
@@ -264,6 +264,56 @@ impl Mailbox for DirectMapped {
     }
 }
 
+/// The closest hit so far: `(t, prim, u, v)`.
+type Best = Option<(f32, u32, f32, f32)>;
+
+/// How a walk tests its leaves, chosen per asset by their mean size.
+trait LeafTests {
+    type Mail: Mailbox;
+    fn test<const ANY: bool>(
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Self::Mail,
+    ) -> bool;
+}
+
+/// Small leaves: the ring mailbox, tested in line in the walk.
+struct SmallLeaves;
+
+impl LeafTests for SmallLeaves {
+    type Mail = Ring;
+    #[inline(always)]
+    fn test<const ANY: bool>(
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Ring,
+    ) -> bool {
+        t.leaf_loop::<ANY>(list, s, best, mail, s.pr.axis_order())
+    }
+}
+
+/// Large leaves: the direct-mapped mailbox, and a loop compiled once per
+/// axis order (constant vertex offsets), out of line so the walk stays small.
+struct LargeLeaves;
+
+impl LeafTests for LargeLeaves {
+    type Mail = DirectMapped;
+    #[inline(never)]
+    fn test<const ANY: bool>(
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut DirectMapped,
+    ) -> bool {
+        with_axes!(s.pr, |axes| t.leaf_loop::<ANY>(list, s, best, mail, axes))
+    }
+}
+
 /// Per-ray stepping constants.
 struct Walk {
     pos: [bool; 3],
@@ -371,12 +421,12 @@ impl<'a> Tracer<'a> {
     /// that a ray does not test one twice in a row of cells (a repeat test
     /// could not change the answer: `tmax` only shrinks).
     #[inline(always)]
-    fn leaf<const ANY: bool>(
+    fn leaf<const ANY: bool, L: LeafTests>(
         &self,
         leaf: usize,
         s: &Setup,
-        best: &mut Option<(f32, u32, f32, f32)>,
-        mail: &mut impl Mailbox,
+        best: &mut Best,
+        mail: &mut L::Mail,
     ) -> bool {
         let v = &self.view;
         let (a, b) = (
@@ -385,12 +435,26 @@ impl<'a> Tracer<'a> {
         );
         let list = &v.leaf_tris[a..b];
         prefetch_triangles(v.triangles, list);
+        L::test::<ANY>(self, list, s, best, mail)
+    }
+
+    /// The triangle tests of one leaf's `list`, with the ray's axis order.
+    #[inline(always)]
+    fn leaf_loop<const ANY: bool>(
+        &self,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut impl Mailbox,
+        axes: impl AxisOrder,
+    ) -> bool {
         for &prim in list {
             if mail.seen(prim) {
                 continue;
             }
             let tmax = best.map_or(s.tmax, |b| b.0);
-            if let Some((t, u, w)) = s.pr.intersect(&v.triangles[prim as usize], s.tmin, tmax) {
+            let tri = &self.view.triangles[prim as usize];
+            if let Some((t, u, w)) = s.pr.intersect_with(tri, s.tmin, tmax, axes) {
                 if ANY {
                     *best = Some((t, prim, u, w));
                     return true;
@@ -458,14 +522,14 @@ impl<'a> Tracer<'a> {
     /// The tree walk; an `early` answer ends it as a hit with `prim = u32::MAX`.
     fn walk<const ANY: bool>(&self, s: &Setup, early: Early) -> Option<(f32, u32, f32, f32)> {
         if self.large_leaves {
-            self.walk_with::<ANY, DirectMapped>(s, early)
+            self.walk_with::<ANY, LargeLeaves>(s, early)
         } else {
-            self.walk_with::<ANY, Ring>(s, early)
+            self.walk_with::<ANY, SmallLeaves>(s, early)
         }
     }
 
-    /// [`Self::walk`] with the mailbox `M`.
-    fn walk_with<const ANY: bool, M: Mailbox>(
+    /// [`Self::walk`] with the leaf tests `L`.
+    fn walk_with<const ANY: bool, L: LeafTests>(
         &self,
         s: &Setup,
         early: Early,
@@ -575,7 +639,7 @@ impl<'a> Tracer<'a> {
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
-        let mut mail = M::new();
+        let mut mail = L::Mail::new();
         let nn = n as i32;
         loop {
             let f = &mut stack[sp];
@@ -614,7 +678,7 @@ impl<'a> Tracer<'a> {
                     + word.rank
                     + (word.bits & (b - 1)).count_ones();
                 if sp + 1 == self.depth {
-                    if self.leaf::<ANY>(child as usize, s, &mut best, &mut mail) {
+                    if self.leaf::<ANY, L>(child as usize, s, &mut best, &mut mail) {
                         return best;
                     }
                     if let Some(b) = best {
