@@ -563,7 +563,13 @@ impl<'a> AssetView<'a> {
         if self.leaf_offsets[0] != 0 || *self.leaf_offsets.last().unwrap_or(&0) as usize != refs {
             return Err("leaf offsets do not span the leaf triangle list".into());
         }
-        if self.leaf_offsets.windows(2).any(|w| w[0] > w[1]) {
+        // Branch-free folds vectorise (opening is bound by these passes).
+        let o = self.leaf_offsets;
+        if !o[..leaves]
+            .iter()
+            .zip(&o[1..])
+            .fold(true, |ok, (a, b)| ok & (a <= b))
+        {
             return Err("leaf offsets decrease".into());
         }
         let tris = self.triangles.len();
@@ -573,9 +579,9 @@ impl<'a> AssetView<'a> {
                 h.triangle_count
             ));
         }
-        // A branch-free maximum vectorises; the error path finds the culprit.
-        let max = self.leaf_tris.iter().fold(0u32, |m, &t| m.max(t));
-        if refs > 0 && max as usize >= tris {
+        // `tris` equals the header's u32 count; the error path finds the culprit.
+        let n = tris as u32;
+        if self.leaf_tris.iter().fold(false, |bad, &t| bad | (t >= n)) {
             let k = self
                 .leaf_tris
                 .iter()

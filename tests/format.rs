@@ -166,3 +166,36 @@ fn golden_file_keeps_loading() {
     }
     assert!(hits > 10);
 }
+
+/// Each index check at open rejects its own kind of damage, wherever in the
+/// array it lies, with the error that names it.
+#[test]
+fn index_damage_is_named_at_open() {
+    let asset = Asset::from_bytes(&small_asset_bytes()).unwrap();
+    let tris = asset.view().triangles.len() as u32;
+    let refs = asset.view().leaf_tris.len();
+    let leaves = asset.view().leaf_offsets.len() - 1;
+    let refused = |d: &format::AssetData, what: &str| {
+        let bytes = format::write_bytes(asset.header, d).unwrap();
+        match Asset::from_bytes(&bytes) {
+            Err(FormatError::Corrupt { what: w, .. }) => {
+                assert!(w.contains(what), "expected {what:?}, got {w:?}")
+            }
+            Err(e) => panic!("expected {what:?}, got {e}"),
+            Ok(_) => panic!("opened with {what:?}"),
+        }
+    };
+    for k in [0, refs / 2, refs - 1] {
+        for bad in [tris, tris + 7, u32::MAX] {
+            let mut d = asset.to_data();
+            d.leaf_tris[k] = bad;
+            refused(&d, &format!("leaf triangle reference {k} is {bad}"));
+        }
+    }
+    for k in [1, leaves / 2, leaves - 1] {
+        let mut d = asset.to_data();
+        // Larger than the next offset (and the list's end stays where it is).
+        d.leaf_offsets[k] = d.leaf_offsets[k + 1] + 1;
+        refused(&d, "leaf offsets decrease");
+    }
+}
