@@ -206,30 +206,20 @@ impl<const X: usize, const Y: usize, const Z: usize> AxisOrder for Axes<X, Y, Z>
 /// of constants: one specialised copy of `$body` per order.
 macro_rules! with_axes {
     ($pr:expr, |$axes:ident| $body:expr) => {
+        // The last order, (1, 0, 2), also takes the match's remainder:
+        // `Prepared::new` makes no other.
+        $crate::geom::with_axes!(@arms $pr, $axes, $body;
+            (1, 2, 0), (2, 1, 0), (2, 0, 1), (0, 2, 1), (0, 1, 2); (1, 0, 2))
+    };
+    (@arms $pr:expr, $axes:ident, $body:expr;
+        $(($x:literal, $y:literal, $z:literal)),*; ($lx:literal, $ly:literal, $lz:literal)) => {
         match $pr.axis_order().get() {
-            (1, 2, 0) => {
-                let $axes = $crate::geom::Axes::<1, 2, 0>;
+            $(($x, $y, $z) => {
+                let $axes = $crate::geom::Axes::<$x, $y, $z>;
                 $body
-            }
-            (2, 1, 0) => {
-                let $axes = $crate::geom::Axes::<2, 1, 0>;
-                $body
-            }
-            (2, 0, 1) => {
-                let $axes = $crate::geom::Axes::<2, 0, 1>;
-                $body
-            }
-            (0, 2, 1) => {
-                let $axes = $crate::geom::Axes::<0, 2, 1>;
-                $body
-            }
-            (0, 1, 2) => {
-                let $axes = $crate::geom::Axes::<0, 1, 2>;
-                $body
-            }
-            // (1, 0, 2): `Prepared::new` makes no other order.
+            })*
             _ => {
-                let $axes = $crate::geom::Axes::<1, 0, 2>;
+                let $axes = $crate::geom::Axes::<$lx, $ly, $lz>;
                 $body
             }
         }

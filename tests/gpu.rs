@@ -581,9 +581,9 @@ fn gpu_ulp_corrections_give_correctly_rounded_quotients_and_roots() {
             }
         }
     }
-    // The random operands' roots are real: NaN answers come from the special
-    // operands alone.
-    assert!(nans <= 8, "{nans} NaN answers");
+    // The random operands' roots are real: the only NaN answers are the
+    // special operands' 0/0, NaN/1, 1/NaN, ∞/∞ and sqrt(|NaN|).
+    assert_eq!(nans, 5, "NaN answers");
     assert!(
         wrong.is_empty(),
         "{} of {checked} results differ from the CPU's, e.g.:\n{}",

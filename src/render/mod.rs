@@ -266,8 +266,8 @@ impl Frame {
         }
     }
 
-    /// The frame as 8-bit sRGB (in parallel: three `powf` a pixel cost about
-    /// a third of a frame's tracing in animations).
+    /// The frame as 8-bit sRGB (in parallel: three `powf` a pixel are about
+    /// 6% of a frame's tracing instructions in the dynamic scenes).
     pub fn to_srgb8(&self) -> Vec<[u8; 3]> {
         self.color
             .par_iter()
