@@ -188,7 +188,10 @@ fn animated_frame_equals_static_scene() {
         .iter()
         .map(|i| {
             let mesh = &scene.assets[i.asset as usize].name;
-            format!("(mesh: {mesh:?}, transform: ({})),", ron_matrix(&i.at(k)))
+            format!(
+                "(mesh: {mesh:?}, transform: ({})),",
+                ron_matrix(&i.motion.as_ref().unwrap().at(k))
+            )
         })
         .collect();
     let sp = dir.path().join("static.ron");
@@ -510,15 +513,18 @@ fn gltf_gpu_instancing_makes_instances() {
     std::fs::write(&path, json).unwrap();
     let scene = load(&path);
     assert_eq!(scene.assets.len(), 1);
-    let at: Vec<[f64; 3]> = scene
-        .instances
+    // Where each instance puts the source origin (its placement is f32).
+    let off = glam::DVec3::from(scene.assets[0].asset.view().header.frame_offset);
+    let at: Vec<glam::DVec3> = scene
+        .placed
         .iter()
-        .map(|i| i.transform.translation.to_array())
+        .map(|p| p.to_world().transform_point3(-off))
         .collect();
-    assert_eq!(
-        at,
-        vec![[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [0.0, 3.0, -2.0]]
-    );
+    let want = [[0.0, 0.0, -2.0], [3.0, 0.0, -2.0], [0.0, 3.0, -2.0]];
+    assert_eq!(at.len(), want.len());
+    for (a, w) in at.iter().zip(want) {
+        assert!(a.distance(glam::DVec3::from(w)) < 1e-6, "{a} != {w:?}");
+    }
     let img = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
     let seen: std::collections::BTreeSet<u32> = img.hits.iter().flatten().map(|h| h.0).collect();
     assert_eq!(seen.len(), 3);

@@ -1613,10 +1613,7 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
                     let corner = |i: usize| Vec3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
                     let local =
                         corner(0) + (corner(1) - corner(0)) * a + (corner(2) - corner(0)) * b;
-                    let m = linespace::render::world::asset_to_world(
-                        &scene.assets[inst.asset as usize].asset,
-                        inst.at(0.0),
-                    );
+                    let m = world.to_world(k);
                     let target = m.transform_point3(local.as_dvec3()).as_vec3();
                     let o = target + rng.unit() * size * 10f32.powf(rng.range(0.0, 1.5));
                     let d = target - o;

@@ -478,10 +478,8 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         })
         .collect();
     let asset_bytes: usize = scene.assets.iter().map(|a| a.asset.bytes().len()).sum();
-    // Instance record, placement and the instance's share of the top level.
-    let per_instance = std::mem::size_of::<linespace::scene::Instance>()
-        + std::mem::size_of::<linespace::render::world::Placed>()
-        + world.tlas.bytes() / scene.instances.len().max(1);
+    // Instance records, motions, placements and the top level, per instance.
+    let per_instance = world.instance_bytes() / scene.instances.len().max(1);
     let (heap_now, heap_peak) = stats::heap();
     let stats = json!({
         "scene": path,

@@ -13,7 +13,7 @@ use std::mem::{offset_of, size_of};
 use bytemuck::{Pod, Zeroable};
 
 use crate::format::{OccWord, MAX_DEPTH};
-use crate::render::world::Placed;
+use crate::scene::Placed;
 use crate::tlas::TlasNode;
 
 /// What the shader needs of one asset: the device address of each section

@@ -8,6 +8,7 @@
 //! are flattened into world space and baked into one N-tree over the scene.
 //! `Brute`: every triangle of every instance, no structure.
 
+use std::borrow::Cow;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -17,7 +18,7 @@ use crate::bake::{self, Params};
 use crate::format::Asset;
 use crate::geom::RayError;
 use crate::mesh::TriMesh;
-use crate::scene::Scene;
+use crate::scene::{Placed, Scene};
 use crate::solid::SolidShafts;
 use crate::tlas::{Aabb, Tlas, TlasKind};
 use crate::trace::{Accel, Hit, Ray, Shadow, Tracer};
@@ -41,17 +42,6 @@ pub struct SceneHit {
     pub v: f32,
 }
 
-/// An instance placed at one frame: what each ray needs, kept small (48
-/// bytes) because scenes hold thousands; its world box lives in the top
-/// level's leaf, and the forward transform for shading is recomputed per hit
-/// from the instance. The GPU backend uploads it as is.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct Placed {
-    /// World → asset frame, rows of a 3×4 matrix.
-    pub to_local: [[f32; 4]; 3],
-}
-
 /// The flattened scene of the global baseline.
 pub struct GlobalBake {
     pub asset: Asset,
@@ -64,7 +54,8 @@ pub struct GlobalBake {
 pub struct World<'a> {
     pub mode: Mode,
     scene: &'a Scene,
-    pub placed: Vec<Placed>,
+    /// Per instance; a scene where nothing moves lends its own.
+    pub placed: Cow<'a, [Placed]>,
     pub tlas: Tlas,
     frame: f64,
     global: Option<GlobalBake>,
@@ -73,108 +64,41 @@ pub struct World<'a> {
     solid: Option<Vec<SolidShafts>>,
 }
 
-/// Source → world `m` with the asset's frame offset folded in: asset frame →
-/// world.
-pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
-    m * DAffine3::from_translation(DVec3::from(asset.view().header.frame_offset))
-}
-
-/// Instance `i`'s asset frame → world transform at `frame`.
-pub fn instance_to_world(scene: &Scene, i: usize, frame: f64) -> DAffine3 {
-    let inst = &scene.instances[i];
-    asset_to_world(&scene.assets[inst.asset as usize].asset, inst.at(frame))
-}
-
-impl Placed {
-    /// Places `asset` with the source → world map `m`; also returns the
-    /// world box of its triangles (for the top level).
-    pub fn new(asset: &Asset, m: DAffine3) -> (Placed, Aabb) {
-        let h = asset.view().header;
-        let m = asset_to_world(asset, m);
-        let inv = m.inverse();
-        let (l, t) = (inv.matrix3, inv.translation);
-        let to_local = [0, 1, 2].map(|r| {
-            [
-                l.x_axis[r] as f32,
-                l.y_axis[r] as f32,
-                l.z_axis[r] as f32,
-                t[r] as f32,
-            ]
-        });
-        let (lo, hi) = (
-            DVec3::from(h.bounds_min.map(f64::from)),
-            DVec3::from(h.bounds_max.map(f64::from)),
-        );
-        let mut bounds = Aabb::empty();
-        for c in 0..8 {
-            let p = DVec3::new(
-                if c & 1 == 0 { lo.x } else { hi.x },
-                if c & 2 == 0 { lo.y } else { hi.y },
-                if c & 4 == 0 { lo.z } else { hi.z },
-            );
-            bounds = bounds.grow(m.transform_point3(p).as_vec3());
-        }
-        // Widen by the rounding of the corners so the box stays conservative.
-        let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
-        bounds.min -= Vec3::splat(pad);
-        bounds.max += Vec3::splat(pad);
-        (Placed { to_local }, bounds)
-    }
-
-    fn point(&self, p: Vec3) -> Vec3 {
-        let r = &self.to_local;
-        Vec3::from_array(std::array::from_fn(|k| {
-            r[k][0] * p.x + r[k][1] * p.y + r[k][2] * p.z + r[k][3]
-        }))
-    }
-
-    fn vector(&self, d: Vec3) -> Vec3 {
-        let r = &self.to_local;
-        Vec3::from_array(std::array::from_fn(|k| {
-            r[k][0] * d.x + r[k][1] * d.y + r[k][2] * d.z
-        }))
-    }
-
-    /// Local normals → world normals (the inverse transpose), unnormalised.
-    fn normal(&self, n: Vec3) -> Vec3 {
-        let r = &self.to_local;
-        Vec3::from_array(std::array::from_fn(|k| {
-            r[0][k] * n.x + r[1][k] * n.y + r[2][k] * n.z
-        }))
-    }
-}
-
-/// Places every instance of `scene` at `frame`, with its world box; an
-/// instance whose motion makes its transform singular or not finite there is
-/// an error.
-pub fn place(scene: &Scene, frame: f64) -> Result<(Vec<Placed>, Vec<Aabb>)> {
-    scene
-        .instances
-        .iter()
-        .enumerate()
-        .map(|(k, i)| {
-            let m = i.at(frame);
-            crate::scene::check_affine(&m).map_err(|e| {
+/// Places every instance of `scene` at `frame`; an instance whose motion
+/// makes its transform singular or not finite there is an error.
+pub fn place(scene: &Scene, frame: f64) -> Result<Vec<Placed>> {
+    (0..scene.instances.len())
+        .map(|k| {
+            scene.placed_at(k, frame).map_err(|e| {
                 anyhow::anyhow!(
                     "{}: instance {k} at frame {frame}: {e}",
                     scene.path.display()
                 )
-            })?;
-            Ok(Placed::new(&scene.assets[i.asset as usize].asset, m))
+            })
         })
+        .collect()
+}
+
+/// The world box of each of `placed` (index = instance).
+fn boxes(scene: &Scene, placed: &[Placed]) -> Vec<Aabb> {
+    scene
+        .instances
+        .iter()
+        .zip(placed)
+        .map(|(i, p)| p.world_box(&scene.assets[i.asset as usize].asset))
         .collect()
 }
 
 /// Bakes every placed instance's triangles, in world space, into one asset.
 pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBake> {
     let t = Instant::now();
-    place(scene, frame)?;
+    let placed = place(scene, frame)?;
     let mut mesh = TriMesh::default();
     let mut first = Vec::with_capacity(scene.instances.len() + 1);
     for (i, inst) in scene.instances.iter().enumerate() {
         first.push(mesh.triangles.len() as u32);
         let v = scene.assets[inst.asset as usize].asset.view();
-        let m = instance_to_world(scene, i, frame);
+        let m = placed[i].to_world();
         // Dropped triangles are stored as zeros: they stay degenerate here,
         // so global indices line up with each asset's.
         for t in v.triangles.iter() {
@@ -208,11 +132,15 @@ impl<'a> World<'a> {
         frame: f64,
         global: Option<GlobalBake>,
     ) -> Result<World<'a>> {
-        let (placed, boxes) = place(scene, frame)?;
+        let placed = if scene.is_static() {
+            Cow::Borrowed(&scene.placed[..])
+        } else {
+            Cow::Owned(place(scene, frame)?)
+        };
         Ok(World {
             mode,
             scene,
-            tlas: Tlas::build(tlas, &boxes),
+            tlas: Tlas::build(tlas, &boxes(scene, &placed)),
             placed,
             frame,
             global,
@@ -239,6 +167,29 @@ impl<'a> World<'a> {
         t.elapsed().as_secs_f64()
     }
 
+    /// Heap bytes that grow with the instance count: the scene's instance
+    /// records, motions and frame-0 placements, this world's own placements
+    /// (only where something moves) and the top level.
+    pub fn instance_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let sc = self.scene;
+        let motion: usize = sc
+            .instances
+            .iter()
+            .filter_map(|i| i.motion.as_deref())
+            .map(|m| size_of::<crate::scene::Motion>() + m.animation.heap_bytes())
+            .sum();
+        let owned = match &self.placed {
+            Cow::Owned(p) => p.capacity() * size_of::<Placed>(),
+            Cow::Borrowed(_) => 0,
+        };
+        sc.instances.capacity() * size_of::<crate::scene::Instance>()
+            + sc.placed.capacity() * size_of::<Placed>()
+            + motion
+            + owned
+            + self.tlas.bytes()
+    }
+
     /// Bytes of the solid-shaft bits, if built.
     pub fn solid_bytes(&self) -> usize {
         self.solid.iter().flatten().map(|s| s.bytes()).sum()
@@ -247,10 +198,12 @@ impl<'a> World<'a> {
     /// Moves every instance to `frame`: transforms, boxes and a top-level
     /// refit; nothing is re-baked (the global mode passes its new bake).
     pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) -> Result<()> {
-        let (placed, boxes) = place(self.scene, frame)?;
-        self.placed = placed;
+        if !self.scene.is_static() {
+            let placed = place(self.scene, frame)?;
+            self.tlas.refit(&boxes(self.scene, &placed));
+            self.placed = Cow::Owned(placed);
+        }
         self.frame = frame;
-        self.tlas.refit(&boxes);
         if global.is_some() {
             self.global = global;
             if self.solid.take().is_some() {
@@ -504,7 +457,7 @@ impl<'a> World<'a> {
 
     /// Instance `i`'s asset frame → world transform at this frame.
     pub fn to_world(&self, i: usize) -> DAffine3 {
-        instance_to_world(self.scene, i, self.frame)
+        self.placed[i].to_world()
     }
 }
 

@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use glam::{DAffine3, DQuat, DVec3, Vec3};
 
-use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Scene, SceneAsset};
+use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Placed, Scene, SceneAsset};
 use crate::mesh::gltf::{mesh, read, walk_nodes};
 use crate::mesh::MeshError;
 
@@ -107,18 +107,18 @@ pub(super) fn load(
         });
     }
     materials.push(Vec3::splat(0.8));
-    let instances: Vec<Instance> = placements
+    let (instances, placed): (Vec<Instance>, Vec<Placed>) = placements
         .iter()
         .map(|(m, transform)| {
             let a = used.iter().position(|u| u == m).expect("used") as u32;
-            Instance {
+            let instance = Instance {
                 asset: a,
                 material: a,
-                transform: *transform,
-                animation: None,
-            }
+                motion: None,
+            };
+            (instance, Placed::new(&assets[a as usize].asset, *transform))
         })
-        .collect();
+        .unzip();
     let camera = match camera {
         Some((world, yfov, aspect)) => {
             let eye = world.transform_point3(DVec3::ZERO).as_vec3();
@@ -136,7 +136,7 @@ pub(super) fn load(
                 height,
             }
         }
-        None => framing(&assets, &instances),
+        None => framing(&assets, &instances, &placed),
     };
     if lights.is_empty() {
         lights.push(Light::Directional {
@@ -155,6 +155,7 @@ pub(super) fn load(
         materials,
         assets,
         instances,
+        placed,
         times,
     })
 }
@@ -256,25 +257,12 @@ fn check_float(
 }
 
 /// A camera looking at the instances' bounds from the front, above.
-fn framing(assets: &[SceneAsset], instances: &[Instance]) -> Camera {
+fn framing(assets: &[SceneAsset], instances: &[Instance], placed: &[Placed]) -> Camera {
     let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for i in instances {
-        let h = assets[i.asset as usize].asset.view().header;
-        let off = DVec3::from(h.frame_offset);
-        let (a, b) = (
-            Vec3::from(h.bounds_min).as_dvec3() + off,
-            Vec3::from(h.bounds_max).as_dvec3() + off,
-        );
-        for c in 0..8 {
-            let p = DVec3::new(
-                if c & 1 == 0 { a.x } else { b.x },
-                if c & 2 == 0 { a.y } else { b.y },
-                if c & 4 == 0 { a.z } else { b.z },
-            );
-            let w = i.transform.transform_point3(p);
-            lo = lo.min(w);
-            hi = hi.max(w);
-        }
+    for (i, p) in instances.iter().zip(placed) {
+        let b = p.world_box(&assets[i.asset as usize].asset);
+        lo = lo.min(b.min.as_dvec3());
+        hi = hi.max(b.max.as_dvec3());
     }
     if !lo.is_finite() {
         (lo, hi) = (DVec3::splat(-1.0), DVec3::ONE);

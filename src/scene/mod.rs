@@ -8,6 +8,9 @@
 pub mod cache;
 pub mod desc;
 mod gltf;
+mod placed;
+
+pub use placed::{asset_to_world, Placed};
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -62,15 +65,21 @@ pub enum Animation {
     Keyframes(Vec<(f64, DVec3, DQuat, DVec3)>),
 }
 
-/// One placement of an asset.
+/// One use of an asset; where it stands at frame 0 is [`Scene::placed`].
 #[derive(Debug, Clone)]
 pub struct Instance {
     pub asset: u32,
     pub material: u32,
+    /// Boxed: most instances do not move, and scenes hold thousands.
+    pub motion: Option<Box<Motion>>,
+}
+
+/// How a moving instance's transform follows the frames.
+#[derive(Debug, Clone)]
+pub struct Motion {
     /// Source-mesh coordinates → world at frame 0.
     pub transform: DAffine3,
-    /// Boxed: most instances do not move, and scenes hold thousands.
-    pub animation: Option<Box<Animation>>,
+    pub animation: Animation,
 }
 
 /// Seconds per loading phase.
@@ -96,6 +105,9 @@ pub struct Scene {
     pub materials: Vec<Vec3>,
     pub assets: Vec<SceneAsset>,
     pub instances: Vec<Instance>,
+    /// Each instance's placement at frame 0 (index = instance), kept apart so
+    /// a world where nothing moves borrows it whole.
+    pub placed: Vec<Placed>,
     pub times: LoadTimes,
 }
 
@@ -113,6 +125,7 @@ impl Scene {
     /// queries shifted into that frame, as the asset's CPU queries are.
     pub fn of_asset(path: &Path, asset: Asset) -> Scene {
         let offset = DVec3::from(asset.view().header.frame_offset);
+        let placed = vec![Placed::new(&asset, DAffine3::from_translation(-offset))];
         let name = path
             .file_stem()
             .map_or("asset".into(), |s| s.to_string_lossy().into_owned());
@@ -142,11 +155,11 @@ impl Scene {
                     open_seconds: 0.0,
                 },
             }],
+            placed,
             instances: vec![Instance {
                 asset: 0,
                 material: 0,
-                transform: DAffine3::from_translation(-offset),
-                animation: None,
+                motion: None,
             }],
             times: LoadTimes::default(),
         }
@@ -259,6 +272,7 @@ impl Scene {
             });
         }
         let mut instances = Vec::with_capacity(desc.instances.len());
+        let mut placed = Vec::with_capacity(desc.instances.len());
         for (i, inst) in desc.instances.iter().enumerate() {
             let at = |what: &str| format!("{}: instances[{i}]: {what}", path.display());
             let asset = used.iter().position(|n| **n == inst.mesh).expect("used") as u32;
@@ -270,20 +284,28 @@ impl Scene {
                 None => materials.len() - 1,
             } as u32;
             let transform = transform(&inst.transform).map_err(|e| anyhow::anyhow!(at(&e)))?;
-            let h = assets[asset as usize].asset.view().header;
+            let a = &assets[asset as usize].asset;
+            let h = a.view().header;
             let center = (Vec3::from(h.bounds_min) + Vec3::from(h.bounds_max)).as_dvec3() * 0.5
                 + DVec3::from(h.frame_offset);
-            let animation = inst
+            let motion = inst
                 .animation
                 .as_ref()
-                .map(|a| animation(a, transform.transform_point3(center)).map(Box::new))
+                .map(|a| {
+                    animation(a, transform.transform_point3(center)).map(|animation| {
+                        Box::new(Motion {
+                            transform,
+                            animation,
+                        })
+                    })
+                })
                 .transpose()
                 .map_err(|e| anyhow::anyhow!(at(&e)))?;
+            placed.push(Placed::new(a, transform));
             instances.push(Instance {
                 asset,
                 material,
-                transform,
-                animation,
+                motion,
             });
         }
         Ok(Scene {
@@ -297,28 +319,61 @@ impl Scene {
             materials,
             assets,
             instances,
+            placed,
             times,
         })
     }
 }
 
-impl Instance {
+impl Scene {
+    /// Whether no instance moves: every frame is frame 0.
+    pub fn is_static(&self) -> bool {
+        self.instances.iter().all(|i| i.motion.is_none())
+    }
+
+    /// Instance `i`'s placement at `frame`; an error where its motion makes
+    /// the transform singular or not finite.
+    pub fn placed_at(&self, i: usize, frame: f64) -> Result<Placed, String> {
+        let inst = &self.instances[i];
+        match inst.motion.as_deref() {
+            None => Ok(self.placed[i]),
+            Some(m) => {
+                let t = m.at(frame);
+                check_affine(&t)?;
+                Ok(Placed::new(&self.assets[inst.asset as usize].asset, t))
+            }
+        }
+    }
+}
+
+impl Animation {
+    /// Heap bytes beyond the enum itself (keyframes).
+    pub fn heap_bytes(&self) -> usize {
+        match self {
+            Animation::Velocity { .. } => 0,
+            Animation::Keyframes(k) => {
+                k.capacity() * std::mem::size_of::<(f64, DVec3, DQuat, DVec3)>()
+            }
+        }
+    }
+}
+
+impl Motion {
     /// Source-mesh coordinates → world at `frame`.
     pub fn at(&self, frame: f64) -> DAffine3 {
-        match self.animation.as_deref() {
-            None => self.transform,
-            Some(Animation::Velocity {
+        match &self.animation {
+            Animation::Velocity {
                 linear,
                 axis,
                 radians,
                 pivot,
-            }) => {
+            } => {
                 let spin = DAffine3::from_translation(*pivot)
                     * DAffine3::from_axis_angle(*axis, radians * frame)
                     * DAffine3::from_translation(-*pivot);
                 DAffine3::from_translation(*linear * frame) * spin * self.transform
             }
-            Some(Animation::Keyframes(keys)) => {
+            Animation::Keyframes(keys) => {
                 let i = keys.partition_point(|k| k.0 <= frame);
                 let (t, r, s) = if i == 0 {
                     (keys[0].1, keys[0].2, keys[0].3)

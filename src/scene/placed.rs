@@ -1,0 +1,98 @@
+//! Where an instance stands: the one matrix per instance that tracing,
+//! shading, the global bake and the GPU all derive from.
+
+use glam::{DAffine3, DMat3, DVec3, Vec3};
+
+use crate::format::Asset;
+use crate::tlas::Aabb;
+
+/// An instance placed at one frame: world → asset frame as an f32 3×4
+/// matrix, the only per-instance matrix kept (48 bytes; scenes hold
+/// thousands). Rays are carried into the asset's frame by exactly this
+/// matrix, so its f64 inverse ([`Placed::to_world`]) is the forward
+/// transform everywhere else: hit points, normals and the global bake agree
+/// with what was traced. The GPU backend uploads it as is.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Placed {
+    /// World → asset frame, rows of a 3×4 matrix.
+    pub to_local: [[f32; 4]; 3],
+}
+
+/// Source → world `m` with the asset's frame offset folded in: asset frame →
+/// world.
+pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
+    m * DAffine3::from_translation(DVec3::from(asset.view().header.frame_offset))
+}
+
+impl Placed {
+    /// Places `asset` with the source → world map `m` (invertible; see
+    /// [`crate::scene::check_affine`]).
+    pub fn new(asset: &Asset, m: DAffine3) -> Placed {
+        let inv = asset_to_world(asset, m).inverse();
+        let (l, t) = (inv.matrix3, inv.translation);
+        Placed {
+            to_local: [0, 1, 2].map(|r| {
+                [
+                    l.x_axis[r] as f32,
+                    l.y_axis[r] as f32,
+                    l.z_axis[r] as f32,
+                    t[r] as f32,
+                ]
+            }),
+        }
+    }
+
+    /// Asset frame → world: the f64 inverse of [`Placed::to_local`].
+    pub fn to_world(&self) -> DAffine3 {
+        let r = self.to_local.map(|row| row.map(f64::from));
+        let col = |j: usize| DVec3::new(r[0][j], r[1][j], r[2][j]);
+        DAffine3::from_mat3_translation(DMat3::from_cols(col(0), col(1), col(2)), col(3)).inverse()
+    }
+
+    /// World box of `asset`'s triangles placed here (for the top level),
+    /// widened by the rounding of its corners so it stays conservative.
+    pub fn world_box(&self, asset: &Asset) -> Aabb {
+        let h = asset.view().header;
+        let m = self.to_world();
+        let (lo, hi) = (
+            DVec3::from(h.bounds_min.map(f64::from)),
+            DVec3::from(h.bounds_max.map(f64::from)),
+        );
+        let mut bounds = Aabb::empty();
+        for c in 0..8 {
+            let p = DVec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            );
+            bounds = bounds.grow(m.transform_point3(p).as_vec3());
+        }
+        let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
+        bounds.min -= Vec3::splat(pad);
+        bounds.max += Vec3::splat(pad);
+        bounds
+    }
+
+    pub(crate) fn point(&self, p: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * p.x + r[k][1] * p.y + r[k][2] * p.z + r[k][3]
+        }))
+    }
+
+    pub(crate) fn vector(&self, d: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[k][0] * d.x + r[k][1] * d.y + r[k][2] * d.z
+        }))
+    }
+
+    /// Local normals → world normals (the inverse transpose), unnormalised.
+    pub(crate) fn normal(&self, n: Vec3) -> Vec3 {
+        let r = &self.to_local;
+        Vec3::from_array(std::array::from_fn(|k| {
+            r[0][k] * n.x + r[1][k] * n.y + r[2][k] * n.z
+        }))
+    }
+}
