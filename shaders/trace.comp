@@ -661,8 +661,9 @@ bool closest_hit(vec3 origin, vec3 dir, float tmin, float tmax,
     float tm = tmax;
     float e;
     if (P.tlas_kind == TLAS_LIST) {
-        // In any order: each instance's hit is exact within the current tmax,
-        // and ties keep the lower instance, so the answer is the CPU's.
+        // No tree, only the items. In any order: each instance's hit is
+        // exact within the current tmax, and ties keep the lower instance,
+        // so the answer is the CPU's.
         for (uint k = 0u; k < P.tlas_nodes; k++) {
             TlasNode nd = nodes.n[k];
             if (tlas_entry(r, nd, tmin, tm, e)) {
@@ -683,8 +684,16 @@ bool closest_hit(vec3 origin, vec3 dir, float tmin, float tmax,
         if (cur_t <= wt) {
             TlasNode nd = nodes.n[cur];
             if (nd.count != 0u) {
-                visit_closest(nd.a, origin, dir, tmin, tm, have, bt, binst, bprim, bu, bv);
-                if (have && bt < tm) tm = bt;
+                // The leaf's items, in id order: ties keep the lower
+                // instance, so the order changes work, not the answer.
+                for (uint j = nd.a; j < nd.a + nd.count; j++) {
+                    TlasNode it = nodes.n[j];
+                    float ei;
+                    if (tlas_entry(r, it, tmin, tm, ei)) {
+                        visit_closest(it.a, origin, dir, tmin, tm, have, bt, binst, bprim, bu, bv);
+                        if (have && bt < tm) tm = bt;
+                    }
+                }
             } else {
                 uint c = nd.a;
                 float tl, th;
@@ -763,7 +772,10 @@ bool occluded(vec3 origin, vec3 dir, float tmin, float tmax) {
     for (;;) {
         TlasNode nd = nodes.n[cur];
         if (nd.count != 0u) {
-            if (visit_any(nd.a, origin, dir, tmin, tmax)) return true;
+            for (uint j = nd.a; j < nd.a + nd.count; j++) {
+                TlasNode it = nodes.n[j];
+                if (tlas_entry(r, it, tmin, tmax, e) && visit_any(it.a, origin, dir, tmin, tmax)) return true;
+            }
         } else {
             uint c = nd.a;
             float tl, th;

@@ -8,8 +8,13 @@
 //! [`Tlas::refit`] per animation frame keeps the topology and is O(n).
 //!
 //! Layout: one flat `Vec` of 32-byte [`TlasNode`]s, `#[repr(C)]` and
-//! `bytemuck::Pod`, so a GPU backend can upload [`Tlas::nodes`] unchanged.
-//! Children of an inner node are adjacent and stored after their parent.
+//! `bytemuck::Pod`, so a GPU backend can upload [`Tlas::nodes`] unchanged:
+//! the tree (BVH only; root first, the children of an inner node adjacent
+//! and after it, leaves of up to [`MAX_LEAF`] instances), then one item per
+//! instance (its box and id), each leaf's items consecutive. A leaf tests
+//! each of its instances' own boxes, so queries visit exactly the instances
+//! a tree of one-instance leaves would; for a 10×10×10 grid the whole is
+//! 43 bytes per instance (items 32, tree 11) instead of 64.
 //!
 //! Robustness: the slab test is conservative. Reciprocal directions may be
 //! ±∞; the `0·∞` NaN of an origin lying on a slab plane of a direction
@@ -113,12 +118,11 @@ pub enum TlasKind {
     List,
 }
 
-/// One BVH node, 32 bytes, GPU-ready. `count == 0`: inner node whose children
-/// are `nodes[a]` and `nodes[a + 1]` (both after it). `count == 1`: leaf whose
-/// box is instance `a`'s. (Larger counts are reserved for leaves of `count`
-/// instances; this builder emits leaves of one, so a leaf test is the
-/// instance's own box test.) The List kind stores one leaf per instance, in
-/// id order.
+/// One node, 32 bytes, GPU-ready. In the tree: `count == 0`, an inner node
+/// whose children are `nodes[a]` and `nodes[a + 1]` (both after it); else a
+/// leaf whose `count` instances are the items `nodes[a .. a + count]`, and
+/// whose box is their union. An item (after the tree) is instance `a`'s box,
+/// with `count == 1`. The List kind has no tree: its items are in id order.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
 pub struct TlasNode {
@@ -150,6 +154,9 @@ impl TlasNode {
 
 /// Traversal stack size; the builder bounds the tree depth to it.
 pub(crate) const STACK: usize = 64;
+/// Most instances per leaf (the builder makes a leaf of up to this many
+/// unless splitting saves a fifth of the box tests).
+pub const MAX_LEAF: usize = 8;
 /// SAH bins per axis.
 const BINS: usize = 16;
 
@@ -211,6 +218,39 @@ impl RayK {
         let (t0, t1) = self.interval(&n.min, &n.max, tmin, tmax);
         (t0 <= t1 * WIDEN).then_some(t0)
     }
+
+    /// Closest-hit visits of the `items` whose boxes the ray enters, nearest
+    /// entry first, while the entry is within the shrinking `tmax`. `hits`
+    /// is scratch of at least `items.len()`.
+    #[inline(always)]
+    fn visit_items(
+        &self,
+        items: &[TlasNode],
+        tmin: f32,
+        tmax: &mut f32,
+        hits: &mut [(f32, u32)],
+        shrink: &mut impl FnMut(u32, &mut f32),
+    ) {
+        // Insertion by entry as they come: leaves are short.
+        let mut k = 0;
+        for n in items {
+            if let Some(t) = self.entry(n, tmin, *tmax) {
+                let mut j = k;
+                while j > 0 && hits[j - 1].0 > t {
+                    hits[j] = hits[j - 1];
+                    j -= 1;
+                }
+                hits[j] = (t, n.a);
+                k += 1;
+            }
+        }
+        for &(t, id) in &hits[..k] {
+            if !(t <= *tmax * WIDEN) {
+                break;
+            }
+            shrink(id, tmax);
+        }
+    }
 }
 
 thread_local! {
@@ -223,45 +263,48 @@ thread_local! {
 #[derive(Clone, Debug)]
 pub struct Tlas {
     kind: TlasKind,
+    /// The tree, then the items (see [`TlasNode`]).
     nodes: Vec<TlasNode>,
-    len: usize,
+    /// Tree nodes: the items start here.
+    tree: usize,
 }
 
 impl Tlas {
     /// Builds over `boxes` (index = instance id): binned SAH (16 bins, all
-    /// three axes), leaves of one box, depth at most 64 (median splits take
-    /// over where SAH would go deeper); empty input allowed. `O(n log n)`.
+    /// three axes) down to leaves of at most [`MAX_LEAF`] boxes, depth at
+    /// most 64 (median splits take over where SAH would go deeper); empty
+    /// input allowed. `O(n log n)`.
     pub fn build(kind: TlasKind, boxes: &[Aabb]) -> Tlas {
         assert!(
             boxes.len() <= u32::MAX as usize,
             "instance ids must fit in u32"
         );
         let len = boxes.len();
-        let nodes = match kind {
-            TlasKind::List => boxes
-                .iter()
-                .enumerate()
-                .map(|(i, b)| TlasNode::leaf(i as u32, b.sanitized()))
-                .collect(),
-            TlasKind::Bvh if len == 0 => Vec::new(),
-            TlasKind::Bvh => {
-                let boxes: Vec<Aabb> = boxes.iter().map(|b| b.sanitized()).collect();
-                let keys: Vec<[f32; 3]> = boxes.iter().map(centroid_key).collect();
-                let mut ids: Vec<u32> = (0..len as u32).collect();
-                let mut b = Builder {
-                    boxes: &boxes,
-                    keys: &keys,
-                    nodes: Vec::with_capacity(2 * len - 1),
-                };
-                b.nodes.push(TlasNode::zeroed());
-                b.split(0, &mut ids, 0);
-                b.nodes
-            }
-        };
-        let mut t = Tlas { kind, nodes, len };
-        if kind == TlasKind::Bvh {
-            t.refit_bvh(None);
+        let boxes: Vec<Aabb> = boxes.iter().map(|b| b.sanitized()).collect();
+        let mut ids: Vec<u32> = (0..len as u32).collect();
+        let mut nodes = Vec::new();
+        if kind == TlasKind::Bvh && len > 0 {
+            let keys: Vec<[f32; 3]> = boxes.iter().map(centroid_key).collect();
+            let mut b = Builder {
+                boxes: &boxes,
+                keys: &keys,
+                nodes: Vec::with_capacity(2 * len.div_ceil(MAX_LEAF)),
+            };
+            b.nodes.push(TlasNode::zeroed());
+            b.split(0, &mut ids, 0, 0);
+            nodes = b.nodes;
         }
+        let tree = nodes.len();
+        for n in nodes.iter_mut().filter(|n| n.count != 0) {
+            n.a += tree as u32;
+        }
+        // Exactly sized: the report counts the capacity.
+        let mut all = Vec::with_capacity(tree + len);
+        all.extend_from_slice(&nodes);
+        all.extend(ids.iter().map(|&i| TlasNode::leaf(i, boxes[i as usize])));
+        let nodes = all;
+        let mut t = Tlas { kind, nodes, tree };
+        t.refit_tree();
         t
     }
 
@@ -269,33 +312,28 @@ impl Tlas {
     /// bottom-up refit, O(n), no allocation. For the List kind just stores
     /// the boxes. Panics if the count differs.
     pub fn refit(&mut self, boxes: &[Aabb]) {
-        assert_eq!(boxes.len(), self.len, "refit needs the same instances");
-        match self.kind {
-            TlasKind::List => {
-                for (n, b) in self.nodes.iter_mut().zip(boxes) {
-                    let b = b.sanitized();
-                    n.min = b.min.into();
-                    n.max = b.max.into();
-                }
-            }
-            TlasKind::Bvh => self.refit_bvh(Some(boxes)),
+        assert_eq!(boxes.len(), self.len(), "refit needs the same instances");
+        for n in &mut self.nodes[self.tree..] {
+            let b = boxes[n.a as usize].sanitized();
+            n.min = b.min.into();
+            n.max = b.max.into();
         }
+        self.refit_tree();
     }
 
-    /// One reverse sweep: children come after their parent, so each child is
-    /// done before its parent takes the union. Leaves take `boxes` if given.
-    fn refit_bvh(&mut self, boxes: Option<&[Aabb]>) {
-        for i in (0..self.nodes.len()).rev() {
+    /// One reverse sweep over the tree: children come after their parent, so
+    /// each child is done before its parent takes the union; a leaf takes
+    /// its items'.
+    fn refit_tree(&mut self) {
+        for i in (0..self.tree).rev() {
             let n = self.nodes[i];
-            let b = if n.count != 0 {
-                match boxes {
-                    Some(boxes) => boxes[n.a as usize].sanitized(),
-                    None => continue,
-                }
-            } else {
-                let c = n.a as usize;
-                self.nodes[c].aabb().union(self.nodes[c + 1].aabb())
+            let (c, k) = match n.count {
+                0 => (n.a as usize, 2),
+                k => (n.a as usize, k as usize),
             };
+            let b = self.nodes[c..c + k]
+                .iter()
+                .fold(Aabb::empty(), |u, m| u.union(m.aabb()));
             self.nodes[i].min = b.min.into();
             self.nodes[i].max = b.max.into();
         }
@@ -328,20 +366,10 @@ impl Tlas {
         };
         match self.kind {
             TlasKind::List => {
+                let items = &self.nodes[self.tree..];
                 let mut hits = LIST_HITS.with(Cell::take);
-                hits.clear();
-                for n in &self.nodes {
-                    if let Some(t) = r.entry(n, tmin, tmax) {
-                        hits.push((t, n.a));
-                    }
-                }
-                hits.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-                for &(t, id) in &hits {
-                    if !(t <= tmax * WIDEN) {
-                        break;
-                    }
-                    shrink(id, &mut tmax);
-                }
+                hits.resize(items.len(), (0.0, 0));
+                r.visit_items(items, tmin, &mut tmax, &mut hits, &mut shrink);
                 LIST_HITS.with(|c| c.set(hits));
             }
             TlasKind::Bvh => {
@@ -350,6 +378,7 @@ impl Tlas {
                     return;
                 };
                 let mut stack = [(0u32, 0f32); STACK];
+                let mut hits = [(0f32, 0u32); MAX_LEAF];
                 let mut sp = 0;
                 let (mut cur, mut cur_t) = (0usize, t);
                 loop {
@@ -357,7 +386,8 @@ impl Tlas {
                     if cur_t <= tmax * WIDEN {
                         let n = &nodes[cur];
                         if n.count != 0 {
-                            shrink(n.a, &mut tmax);
+                            let items = &nodes[n.a as usize..][..n.count as usize];
+                            r.visit_items(items, tmin, &mut tmax, &mut hits, &mut shrink);
                         } else {
                             let c = n.a as usize;
                             let l = r.entry(&nodes[c], tmin, tmax);
@@ -412,11 +442,13 @@ impl Tlas {
             return false;
         }
         let r = RayK::new(origin, dir);
-        match self.kind {
-            TlasKind::List => self
-                .nodes
+        let mut leaf = |items: &[TlasNode]| {
+            items
                 .iter()
-                .any(|n| r.entry(n, tmin, tmax).is_some() && visit(n.a)),
+                .any(|n| r.entry(n, tmin, tmax).is_some() && visit(n.a))
+        };
+        match self.kind {
+            TlasKind::List => leaf(&self.nodes[self.tree..]),
             TlasKind::Bvh => {
                 let nodes = &self.nodes[..];
                 if r.entry(&nodes[0], tmin, tmax).is_none() {
@@ -428,7 +460,7 @@ impl Tlas {
                 loop {
                     let n = &nodes[cur];
                     if n.count != 0 {
-                        if visit(n.a) {
+                        if leaf(&nodes[n.a as usize..][..n.count as usize]) {
                             return true;
                         }
                     } else {
@@ -464,10 +496,10 @@ impl Tlas {
         }
     }
 
-    /// The instances' boxes as stored in the leaves (index = instance id).
+    /// The instances' boxes as stored in the items (index = instance id).
     pub fn instance_boxes(&self) -> Vec<Aabb> {
-        let mut out = vec![Aabb::empty(); self.len];
-        for n in self.nodes.iter().filter(|n| n.count != 0) {
+        let mut out = vec![Aabb::empty(); self.len()];
+        for n in &self.nodes[self.tree..] {
             out[n.a as usize] = n.aabb();
         }
         out
@@ -475,21 +507,26 @@ impl Tlas {
 
     /// Number of instances.
     pub fn len(&self) -> usize {
-        self.len
+        self.nodes.len() - self.tree
     }
 
     pub fn is_empty(&self) -> bool {
-        self.len == 0
+        self.len() == 0
     }
 
     pub fn kind(&self) -> TlasKind {
         self.kind
     }
 
-    /// The flat node array (BVH: root first; List: one leaf per id), for a GPU
+    /// The flat node array (the tree, then one item per instance), for a GPU
     /// backend to upload as is.
     pub fn nodes(&self) -> &[TlasNode] {
         &self.nodes
+    }
+
+    /// Tree nodes at the front of [`Tlas::nodes`] (0 for the List kind).
+    pub fn tree_nodes(&self) -> usize {
+        self.tree
     }
 
     /// Bytes held (for memory reports).
@@ -527,12 +564,16 @@ impl Builder<'_> {
     /// Fills the topology of node `node` over `ids` (bounds come from the
     /// refit afterwards). Invariant `depth + ceil_log2(ids.len()) <= STACK`
     /// holds at every node, so leaves sit at depth <= STACK and the traversal
-    /// stack (one far child per level) cannot overflow.
-    fn split(&mut self, node: usize, ids: &mut [u32], depth: usize) {
+    /// stack (one far child per level) cannot overflow. `ids` starts at `start` in the whole id order (a leaf's `a`, until
+    /// [`Tlas::build`] moves it past the tree).
+    fn split(&mut self, node: usize, ids: &mut [u32], start: usize, depth: usize) {
         let n = ids.len();
+        let leaf = |b: &mut Self| {
+            b.nodes[node].a = start as u32;
+            b.nodes[node].count = n as u32;
+        };
         if n == 1 {
-            self.nodes[node] = TlasNode::leaf(ids[0], self.boxes[ids[0] as usize]);
-            return;
+            return leaf(self);
         }
         let mut cmin = [f32::INFINITY; 3];
         let mut cmax = [f32::NEG_INFINITY; 3];
@@ -543,12 +584,28 @@ impl Builder<'_> {
                 cmax[a] = cmax[a].max(k[a]);
             }
         }
-        let sah = if n > 2 && depth + ceil_log2(n) < STACK {
+        let sah = if depth + ceil_log2(n) < STACK {
             self.sah_split(ids, &cmin, &cmax)
         } else {
             None
         };
-        let mid = sah.unwrap_or_else(|| {
+        if n <= MAX_LEAF {
+            // In box tests per ray that reaches the node: a leaf makes n; a
+            // split two, then each side's count times the chance (area
+            // ratio) of reaching it. A leaf (the smaller tree) unless the
+            // split saves a fifth, or where that is unknown (no SAH split,
+            // empty or infinite area). Measured (callgrind, 160×120 frames):
+            // 1-2% more instructions than one-instance leaves, for two
+            // thirds of the top level's bytes.
+            let area = ids
+                .iter()
+                .fold(Aabb::empty(), |u, &i| u.union(self.boxes[i as usize]))
+                .area();
+            if !sah.is_some_and(|(_, cost)| 1.25 * (2.0 + cost / area) < n as f32) {
+                return leaf(self);
+            }
+        }
+        let mid = sah.map(|(m, _)| m).unwrap_or_else(|| {
             // Median split on the widest centroid axis (halves: depth-safe).
             let ext = |a: usize| cmax[a] - cmin[a];
             let axis = (0..3).fold(0, |b, a| if ext(a) > ext(b) { a } else { b });
@@ -563,13 +620,13 @@ impl Builder<'_> {
         self.nodes.push(TlasNode::zeroed());
         self.nodes.push(TlasNode::zeroed());
         let (l, h) = ids.split_at_mut(mid);
-        self.split(c, l, depth + 1);
-        self.split(c + 1, h, depth + 1);
+        self.split(c, l, start, depth + 1);
+        self.split(c + 1, h, start + mid, depth + 1);
     }
 
     /// Best binned-SAH split over all three axes; partitions `ids` and
     /// returns the split point, or `None` if no bin boundary separates them.
-    fn sah_split(&self, ids: &mut [u32], cmin: &[f32; 3], cmax: &[f32; 3]) -> Option<usize> {
+    fn sah_split(&self, ids: &mut [u32], cmin: &[f32; 3], cmax: &[f32; 3]) -> Option<(usize, f32)> {
         let mut best: Option<(f32, usize, usize)> = None; // (cost, axis, bins left)
         for axis in 0..3 {
             let ext = cmax[axis] - cmin[axis];
@@ -605,7 +662,7 @@ impl Builder<'_> {
                 }
             }
         }
-        let (_, axis, s) = best?;
+        let (cost, axis, s) = best?;
         let ext = cmax[axis] - cmin[axis];
         let scale = BINS as f32 / ext;
         let keys = self.keys;
@@ -616,7 +673,7 @@ impl Builder<'_> {
                 m += 1;
             }
         }
-        Some(m)
+        Some((m, cost))
     }
 }
 
@@ -879,39 +936,73 @@ mod tests {
     fn check_structure(t: &Tlas, boxes: &[Aabb]) {
         let n = boxes.len();
         assert_eq!(t.len(), n);
-        assert_eq!(t.nodes().len(), if n == 0 { 0 } else { 2 * n - 1 });
+        let tree = t.tree_nodes();
+        let items = &t.nodes()[tree..];
+        assert_eq!(items.len(), n);
+        // Every instance once among the items, with its own box.
         let mut seen = vec![false; n];
+        for it in items {
+            assert_eq!(it.count, 1);
+            assert!(!std::mem::replace(&mut seen[it.a as usize], true));
+            assert_eq!(it.aabb(), boxes[it.a as usize].sanitized());
+        }
+        if t.kind() == TlasKind::List {
+            assert_eq!(tree, 0);
+            assert!(items.iter().enumerate().all(|(i, it)| it.a == i as u32));
+            return;
+        }
+        assert_eq!(tree == 0, n == 0);
+        // Leaves cover the items once each, in order, at most MAX_LEAF each.
+        let mut covered = tree;
         let mut todo = if n == 0 {
             vec![]
         } else {
             vec![(0usize, 0usize)]
         };
+        let mut leaves = Vec::new();
         while let Some((i, depth)) = todo.pop() {
             assert!(depth <= STACK);
+            assert!(i < tree);
             let nd = t.nodes()[i];
-            if nd.count == 0 {
+            let (c, k) = if nd.count == 0 {
                 let c = nd.a as usize;
                 assert!(c > i);
-                let u = t.nodes()[c].aabb().union(t.nodes()[c + 1].aabb());
-                assert_eq!(u, nd.aabb());
                 todo.push((c, depth + 1));
                 todo.push((c + 1, depth + 1));
+                (c, 2)
             } else {
-                assert_eq!(nd.count, 1);
-                assert!(!std::mem::replace(&mut seen[nd.a as usize], true));
-                assert_eq!(nd.aabb(), boxes[nd.a as usize].sanitized());
-            }
+                assert!(nd.count as usize <= MAX_LEAF);
+                leaves.push((nd.a as usize, nd.count as usize));
+                (nd.a as usize, nd.count as usize)
+            };
+            let u = t.nodes()[c..c + k]
+                .iter()
+                .fold(Aabb::empty(), |u, m| u.union(m.aabb()));
+            assert_eq!(u, nd.aabb());
         }
-        assert!(seen.iter().all(|&s| s));
+        leaves.sort_unstable();
+        for (a, k) in leaves {
+            assert_eq!(a, covered);
+            covered += k;
+        }
+        assert_eq!(covered, t.nodes().len());
     }
 
     #[test]
     fn node_is_32_bytes() {
         assert_eq!(std::mem::size_of::<TlasNode>(), 32);
         assert_eq!(std::mem::align_of::<TlasNode>(), 4);
-        let t = Tlas::build(TlasKind::Bvh, &grid_boxes(&mut Rng(7), 10));
-        assert_eq!(bytemuck::cast_slice::<_, u8>(t.nodes()).len(), 19 * 32);
-        assert!(t.bytes() >= 19 * 32);
+        let t = Tlas::build(TlasKind::Bvh, &grid_boxes(&mut Rng(7), 40));
+        // At least 40 / MAX_LEAF leaves, so at least 9 tree nodes, then
+        // items; fewer nodes in all than one-instance leaves would take.
+        let tree = t.tree_nodes();
+        assert!(tree >= 9, "{tree}");
+        assert!(tree + 40 < 2 * 40 - 1, "{tree}");
+        assert_eq!(
+            bytemuck::cast_slice::<_, u8>(t.nodes()).len(),
+            (tree + 40) * 32
+        );
+        assert!(t.bytes() >= (tree + 40) * 32);
     }
 
     #[test]

@@ -529,3 +529,52 @@ fn gltf_gpu_instancing_makes_instances() {
     let seen: std::collections::BTreeSet<u32> = img.hits.iter().flatten().map(|h| h.0).collect();
     assert_eq!(seen.len(), 3);
 }
+
+/// What grows with the instance count stays near 100 bytes per instance for
+/// a static grid (the placements are the scene's own, not copied), and
+/// moving instances add their motion and a per-frame placement.
+#[test]
+fn instances_cost_about_100_bytes_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let grid = |moving: bool| {
+        let mut inst = String::new();
+        for i in 0..1000 {
+            let (x, y, z) = (i % 10, i / 10 % 10, i / 100);
+            let anim = if moving {
+                ", animation: Velocity(axis: (1, 0, 0), degrees: 3)"
+            } else {
+                ""
+            };
+            inst += &format!(
+                "(mesh: \"s\", transform: (translation: ({x}, {y}, {z}), scale: 0.4){anim}),\n"
+            );
+        }
+        let p = dir.path().join(format!("grid-{moving}.ron"));
+        std::fs::write(
+            &p,
+            format!(
+                r#"Scene(camera: (eye: (5, 5, 30), target: (5, 5, 5), width: 8, height: 8),
+    meshes: {{ "s": (path: "{meshes}/sphere.obj", n: 4, depth: 2) }},
+    instances: [{inst}])"#
+            ),
+        )
+        .unwrap();
+        load(&p)
+    };
+    let still = grid(false);
+    let world = World::new(&still, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    assert!(matches!(world.placed, std::borrow::Cow::Borrowed(_)));
+    // The top level aside: frame 0 of a motion may round its boxes apart.
+    let still_bytes = world.instance_bytes() - world.tlas.bytes();
+    let per = world.instance_bytes() as f64 / 1000.0;
+    assert!((64.0..=110.0).contains(&per), "{per} bytes per instance");
+    let moving = grid(true);
+    let world = World::new(&moving, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let motion = std::mem::size_of::<linespace::scene::Motion>();
+    assert_eq!(
+        world.instance_bytes() - world.tlas.bytes() - still_bytes,
+        1000 * (motion + 48),
+        "motion and a per-frame placement"
+    );
+}

@@ -132,6 +132,7 @@ pub struct Params {
     /// Render: one `SHADOW_*` word per pixel and light.
     pub shadowed: u64,
     pub tlas_kind: u32,
+    /// All of `Tlas::nodes`: the tree, then the items.
     pub tlas_nodes: u32,
     pub light_count: u32,
     pub width: u32,

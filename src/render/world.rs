@@ -67,16 +67,17 @@ pub struct World<'a> {
 /// Places every instance of `scene` at `frame`; an instance whose motion
 /// makes its transform singular or not finite there is an error.
 pub fn place(scene: &Scene, frame: f64) -> Result<Vec<Placed>> {
-    (0..scene.instances.len())
-        .map(|k| {
-            scene.placed_at(k, frame).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: instance {k} at frame {frame}: {e}",
-                    scene.path.display()
-                )
-            })
-        })
-        .collect()
+    // Exactly sized (collecting a `Result` cannot know the length).
+    let mut placed = Vec::with_capacity(scene.instances.len());
+    for k in 0..scene.instances.len() {
+        placed.push(scene.placed_at(k, frame).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: instance {k} at frame {frame}: {e}",
+                scene.path.display()
+            )
+        })?);
+    }
+    Ok(placed)
 }
 
 /// The world box of each of `placed` (index = instance).
