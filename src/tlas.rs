@@ -14,7 +14,7 @@
 //! instance (its box and id), each leaf's items consecutive. A leaf tests
 //! each of its instances' own boxes, so queries visit exactly the instances
 //! a tree of one-instance leaves would; for a 10×10×10 grid the whole is
-//! 43 bytes per instance (items 32, tree 11) instead of 64.
+//! about 43 bytes per instance (items 32, tree 11) instead of 64.
 //!
 //! Robustness: the slab test is conservative. Reciprocal directions may be
 //! ±∞; the `0·∞` NaN of an origin lying on a slab plane of a direction
@@ -231,20 +231,18 @@ impl RayK {
         hits: &mut [(f32, u32)],
         shrink: &mut impl FnMut(u32, &mut f32),
     ) {
-        // Insertion by entry as they come: leaves are short.
         let mut k = 0;
         for n in items {
             if let Some(t) = self.entry(n, tmin, *tmax) {
-                let mut j = k;
-                while j > 0 && hits[j - 1].0 > t {
-                    hits[j] = hits[j - 1];
-                    j -= 1;
-                }
-                hits[j] = (t, n.a);
+                hits[k] = (t, n.a);
                 k += 1;
             }
         }
-        for &(t, id) in &hits[..k] {
+        // O(k log k) for the List kind's thousands; short leaves sort as
+        // fast as by hand.
+        let hits = &mut hits[..k];
+        hits.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        for &(t, id) in hits.iter() {
             if !(t <= *tmax * WIDEN) {
                 break;
             }
@@ -288,7 +286,7 @@ impl Tlas {
             let mut b = Builder {
                 boxes: &boxes,
                 keys: &keys,
-                nodes: Vec::with_capacity(2 * len.div_ceil(MAX_LEAF)),
+                nodes: Vec::with_capacity(len),
             };
             b.nodes.push(TlasNode::zeroed());
             b.split(0, &mut ids, 0, 0);
@@ -564,8 +562,9 @@ impl Builder<'_> {
     /// Fills the topology of node `node` over `ids` (bounds come from the
     /// refit afterwards). Invariant `depth + ceil_log2(ids.len()) <= STACK`
     /// holds at every node, so leaves sit at depth <= STACK and the traversal
-    /// stack (one far child per level) cannot overflow. `ids` starts at `start` in the whole id order (a leaf's `a`, until
-    /// [`Tlas::build`] moves it past the tree).
+    /// stack (one far child per level) cannot overflow. `ids` starts at
+    /// item `start` (a leaf's `a`, until [`Tlas::build`] moves it past the
+    /// tree).
     fn split(&mut self, node: usize, ids: &mut [u32], start: usize, depth: usize) {
         let n = ids.len();
         let leaf = |b: &mut Self| {

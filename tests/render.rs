@@ -295,6 +295,8 @@ fn bad_scene_files_fail_clearly() {
         (scene(cam, "path: \"nowhere.obj\"", ""), "nowhere.obj"),
         (scene(cam, &ok_mesh, "scale: NaN"), "transform is not finite"),
         (scene(cam, &ok_mesh, "scale: (1, 0, 1)"), "transform is singular"),
+        (scene(cam, &ok_mesh, "scale: 1e-39"), "leaves single precision's range"),
+        (scene(cam, &ok_mesh, "scale: 1e39"), "leaves single precision's range"),
         (scene(&format!("{cam}, width: 0"), &ok_mesh, ""), "camera resolution 0x480"),
         (scene("eye: (0, 0, 5), target: (0, 0, 5)", &ok_mesh, ""), "camera.eye and camera.target coincide"),
         (scene(cam, &format!("path: {knot:?}, n: 1"), ""), "n = 1"),
@@ -531,17 +533,19 @@ fn gltf_gpu_instancing_makes_instances() {
 }
 
 /// What grows with the instance count stays near 100 bytes per instance for
-/// a static grid (the placements are the scene's own, not copied), and
-/// moving instances add their motion and a per-frame placement.
+/// a static grid (the placements are the scene's own, not copied); where
+/// anything moves, the world adds its own placements, and each mover its
+/// motion.
 #[test]
 fn instances_cost_about_100_bytes_each() {
     let dir = tempfile::tempdir().unwrap();
     let meshes = format!("{ROOT}/scenes/meshes");
-    let grid = |moving: bool| {
+    // `movers` of the 1000 instances move.
+    let grid = |movers: usize| {
         let mut inst = String::new();
         for i in 0..1000 {
             let (x, y, z) = (i % 10, i / 10 % 10, i / 100);
-            let anim = if moving {
+            let anim = if i < movers {
                 ", animation: Velocity(axis: (1, 0, 0), degrees: 3)"
             } else {
                 ""
@@ -550,7 +554,7 @@ fn instances_cost_about_100_bytes_each() {
                 "(mesh: \"s\", transform: (translation: ({x}, {y}, {z}), scale: 0.4){anim}),\n"
             );
         }
-        let p = dir.path().join(format!("grid-{moving}.ron"));
+        let p = dir.path().join(format!("grid-{movers}.ron"));
         std::fs::write(
             &p,
             format!(
@@ -562,19 +566,25 @@ fn instances_cost_about_100_bytes_each() {
         .unwrap();
         load(&p)
     };
-    let still = grid(false);
-    let world = World::new(&still, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let still = grid(0);
+    let mut world = World::new(&still, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    world.update(5.0, None).unwrap();
     assert!(matches!(world.placed, std::borrow::Cow::Borrowed(_)));
     // The top level aside: frame 0 of a motion may round its boxes apart.
     let still_bytes = world.instance_bytes() - world.tlas.bytes();
     let per = world.instance_bytes() as f64 / 1000.0;
     assert!((64.0..=110.0).contains(&per), "{per} bytes per instance");
-    let moving = grid(true);
-    let world = World::new(&moving, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    // Where anything moves the world keeps its own placements, all of them;
+    // each mover adds its motion.
     let motion = std::mem::size_of::<linespace::scene::Motion>();
-    assert_eq!(
-        world.instance_bytes() - world.tlas.bytes() - still_bytes,
-        1000 * (motion + 48),
-        "motion and a per-frame placement"
-    );
+    for movers in [1, 1000] {
+        let moving = grid(movers);
+        let world = World::new(&moving, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        assert!(matches!(world.placed, std::borrow::Cow::Owned(_)));
+        assert_eq!(
+            world.instance_bytes() - world.tlas.bytes() - still_bytes,
+            movers * motion + 1000 * 48,
+            "{movers} movers"
+        );
+    }
 }

@@ -98,7 +98,7 @@ impl World<'_> {
 
     /// [`Self::surface`] with the hit instance's [`World::to_world`] `m`
     /// (the renderer keeps the last one: neighbouring pixels mostly hit the
-    /// same instance, and an animated one's transform costs a rotation).
+    /// same instance, and each costs an f64 inverse).
     pub fn surface_at(&self, hit: &SceneHit, dir: Vec3, m: &DAffine3) -> Surface {
         let (local, normal) = self.triangle(hit);
         let pl = local[0] + (local[1] - local[0]) * hit.u + (local[2] - local[0]) * hit.v;

@@ -107,16 +107,18 @@ pub(super) fn load(
         });
     }
     materials.push(Vec3::splat(0.8));
+    // Like singular node transforms, ones beyond f32's range place nothing.
     let (instances, placed): (Vec<Instance>, Vec<Placed>) = placements
         .iter()
-        .map(|(m, transform)| {
+        .filter_map(|(m, transform)| {
             let a = used.iter().position(|u| u == m).expect("used") as u32;
             let instance = Instance {
                 asset: a,
                 material: a,
                 motion: None,
             };
-            (instance, Placed::new(&assets[a as usize].asset, *transform))
+            let p = Placed::new(&assets[a as usize].asset, *transform).ok()?;
+            Some((instance, p))
         })
         .unzip();
     let camera = match camera {

@@ -105,8 +105,9 @@ pub struct Scene {
     pub materials: Vec<Vec3>,
     pub assets: Vec<SceneAsset>,
     pub instances: Vec<Instance>,
-    /// Each instance's placement at frame 0 (index = instance), kept apart so
-    /// a world where nothing moves borrows it whole.
+    /// Each instance's placement at frame 0 (index = instance; a moving one's
+    /// as [`Scene::placed_at`] gives it), kept apart so a world where nothing
+    /// moves borrows it whole.
     pub placed: Vec<Placed>,
     pub times: LoadTimes,
 }
@@ -125,7 +126,8 @@ impl Scene {
     /// queries shifted into that frame, as the asset's CPU queries are.
     pub fn of_asset(path: &Path, asset: Asset) -> Scene {
         let offset = DVec3::from(asset.view().header.frame_offset);
-        let placed = vec![Placed::new(&asset, DAffine3::from_translation(-offset))];
+        let placed = vec![Placed::new(&asset, DAffine3::from_translation(-offset))
+            .expect("a translation by the asset's own offset is in range")];
         let name = path
             .file_stem()
             .map_or("asset".into(), |s| s.to_string_lossy().into_owned());
@@ -301,7 +303,8 @@ impl Scene {
                 })
                 .transpose()
                 .map_err(|e| anyhow::anyhow!(at(&e)))?;
-            placed.push(Placed::new(a, transform));
+            let frame0 = motion.as_ref().map_or(transform, |m| m.at(0.0));
+            placed.push(Placed::new(a, frame0).map_err(|e| anyhow::anyhow!(at(&e)))?);
             instances.push(Instance {
                 asset,
                 material,
@@ -340,7 +343,7 @@ impl Scene {
             Some(m) => {
                 let t = m.at(frame);
                 check_affine(&t)?;
-                Ok(Placed::new(&self.assets[inst.asset as usize].asset, t))
+                Placed::new(&self.assets[inst.asset as usize].asset, t)
             }
         }
     }

@@ -7,11 +7,12 @@ use crate::format::Asset;
 use crate::tlas::Aabb;
 
 /// An instance placed at one frame: world → asset frame as an f32 3×4
-/// matrix, the only per-instance matrix kept (48 bytes; scenes hold
-/// thousands). Rays are carried into the asset's frame by exactly this
-/// matrix, so its f64 inverse ([`Placed::to_world`]) is the forward
-/// transform everywhere else: hit points, normals and the global bake agree
-/// with what was traced. The GPU backend uploads it as is.
+/// matrix, the one matrix a static instance keeps (48 bytes; scenes hold
+/// thousands; a moving one also keeps its source transform). Rays are
+/// carried into the asset's frame by exactly this matrix, so its f64 inverse
+/// ([`Placed::to_world`]) is the forward transform everywhere else: hit
+/// points, normals and the global bake agree with what was traced. The GPU
+/// backend uploads it as is (and, for shading, that inverse per instance).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct Placed {
@@ -27,11 +28,13 @@ pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
 
 impl Placed {
     /// Places `asset` with the source → world map `m` (invertible; see
-    /// [`crate::scene::check_affine`]).
-    pub fn new(asset: &Asset, m: DAffine3) -> Placed {
+    /// [`crate::scene::check_affine`]); an error where the placement or its
+    /// inverse leaves f32's range (a scale like 1e-39 or 1e39), which would
+    /// make the instance vanish or fill the world.
+    pub fn new(asset: &Asset, m: DAffine3) -> Result<Placed, String> {
         let inv = asset_to_world(asset, m).inverse();
         let (l, t) = (inv.matrix3, inv.translation);
-        Placed {
+        let p = Placed {
             to_local: [0, 1, 2].map(|r| {
                 [
                     l.x_axis[r] as f32,
@@ -40,7 +43,20 @@ impl Placed {
                     t[r] as f32,
                 ]
             }),
+        };
+        let world = p.to_world();
+        let f32_range = |v: f64| v.abs() <= f64::from(f32::MAX);
+        if !(p.to_local.iter().flatten().all(|v| v.is_finite())
+            && world.matrix3.to_cols_array().into_iter().all(f32_range)
+            && world.translation.to_array().into_iter().all(f32_range))
+        {
+            return Err(
+                "transform leaves single precision's range (its inverse, or the inverse of that, \
+                 is not finite in f32)"
+                    .into(),
+            );
         }
+        Ok(p)
     }
 
     /// Asset frame → world: the f64 inverse of [`Placed::to_local`].
