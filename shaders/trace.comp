@@ -289,10 +289,11 @@ bool rebase(vec3 origin, vec3 dir, vec3 root_min, float root_size, out vec3 o_ou
     dvec3 hi = lo + size;
     dvec3 o = dvec3(origin);
     double t_total = 0.0lf;
+    precise double margin = 2.0lf * size / max3d(abs(d));
     for (int it = 0; it < 8; it++) {
         double entry;
         if (!slab(o, d, lo, hi, entry)) return false;
-        precise double t = entry - max(2.0lf * size / max3d(abs(d)), entry / 1048576.0lf);
+        precise double t = entry - max(margin, entry / 1048576.0lf);
         if (t <= 0.0lf) break;
         uvec2 b = unpackDouble2x32(t);
         b.x &= ~0xffffffu;
@@ -300,6 +301,7 @@ bool rebase(vec3 origin, vec3 dir, vec3 root_min, float root_size, out vec3 o_ou
         precise dvec3 o2 = o + d * tr;
         o = o2;
         t_total += tr;
+        if (entry <= margin * 1048576.0lf) break;
     }
     o_out = narrow3(o);
     t_out = t_total;
@@ -684,7 +686,7 @@ bool closest_hit(vec3 origin, vec3 dir, float tmin, float tmax,
         if (cur_t <= wt) {
             TlasNode nd = nodes.n[cur];
             if (nd.count != 0u) {
-                // The leaf's items, in id order: ties keep the lower
+                // The leaf's items, in storage order: ties keep the lower
                 // instance, so the order changes work, not the answer.
                 for (uint j = nd.a; j < nd.a + nd.count; j++) {
                     TlasNode it = nodes.n[j];

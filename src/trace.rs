@@ -787,8 +787,9 @@ fn prefetch(p: *const u8) {
 /// `None` if the ray misses the box. Computed exactly: each step moves by a
 /// `t` rounded down to 29 significant bits, so `dir·t` (24 × 29 bits) is
 /// exact in f64 and its sum with the nearly opposite origin is exact
-/// (Sterbenz); a step closes all but 2^-20 of the distance, so origins out
-/// to f32's range need a handful of steps.
+/// (Sterbenz); a step closes all but 2^-20 of the distance (or all but the
+/// margin of 2 root sizes, and then it is the last), so origins out to f32's
+/// range need a handful of steps and nearer ones one.
 fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Vec3, f64)> {
     let (d, lo) = (dir.as_dvec3(), root_min.as_dvec3());
     let size = f64::from(root_size);
@@ -810,15 +811,21 @@ fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Ve
         // Widened: the f64 bounds themselves are off by ulps of the distance.
         (entry <= exit * (1.0 + 1e-9) + 1e-300).then_some(entry)
     };
+    let margin = 2.0 * size / d.abs().max_element();
     for _ in 0..8 {
         let entry = slab(o)?;
-        let t = entry - (2.0 * size / d.abs().max_element()).max(entry / 1048576.0);
+        let t = entry - margin.max(entry / 1048576.0);
         if t <= 0.0 {
             break;
         }
         let t = f64::from_bits(t.to_bits() & !((1u64 << 24) - 1));
         o += d * t;
         t_total += t;
+        // A step of all but the margin leaves the margin and the rounding
+        // of `t` (2^-29 of it): no further step is worth a slab test.
+        if entry <= margin * 1048576.0 {
+            break;
+        }
     }
     Some((o.as_vec3(), t_total))
 }
