@@ -2,6 +2,7 @@
 //! shading with one shadow ray per light that can light the point, and a
 //! linear RGB film written as PNG (sRGB) or EXR.
 
+mod screen;
 pub mod stats;
 pub mod world;
 
@@ -139,6 +140,10 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
     let mut shadowed = vec![false; w * h * nl.max(1)];
+    // Camera rays go to the few boxes their pixels' rectangles name.
+    let boxes = world.tlas.instance_boxes();
+    let rects = (world.mode == world::Mode::Local && w > 0 && h > 0)
+        .then(|| screen::rects(&cam, &boxes, w as u32, h as u32));
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
@@ -147,9 +152,20 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
         .map(|(y, ((color, hits), shadowed))| {
             let mut shadow_rays = 0u64;
             let mut last: Option<(u32, DAffine3)> = None;
+            let row = rects.as_ref().and_then(|r| screen::row(r, y as u32));
+            let mut among = [0u32; screen::PIXEL_MAX];
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
-                let Some(hit) = world.closest_hit(o, d, 0.0, f32::INFINITY)? else {
+                let found = match row
+                    .as_deref()
+                    .and_then(|r| screen::at(r, x as u32, &mut among))
+                {
+                    Some(k) => {
+                        world.closest_hit_among(o, d, 0.0, f32::INFINITY, &among[..k], &boxes)?
+                    }
+                    None => world.closest_hit(o, d, 0.0, f32::INFINITY)?,
+                };
+                let Some(hit) = found else {
                     color[x] = scene.background;
                     continue;
                 };

@@ -371,13 +371,10 @@ impl<'a> World<'a> {
                 let mut best: Option<SceneHit> = None;
                 let mut err = None;
                 self.tlas.closest(origin, dir, tmin, tmax, |i, tmax| {
-                    let i = i as usize;
-                    if let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) {
-                        match self.tracer(i, Accel::LineSpace).closest_hit(&l.ray) {
-                            Ok(Some(h)) => take(&mut best, i, l.world(h)),
-                            Ok(None) => {}
-                            Err(e) => err = Some(e),
-                        }
+                    if let Err(e) =
+                        self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best)
+                    {
+                        err = Some(e);
                     }
                     best.map_or(tmax, |b| b.t)
                 });
@@ -397,6 +394,62 @@ impl<'a> World<'a> {
                 Ok(best)
             }
         }
+    }
+
+    /// Instance `i`'s closest hit within `tmax`, kept in `best` if nearer
+    /// (ties: the lower instance).
+    fn visit_closest(
+        &self,
+        i: usize,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+        best: &mut Option<SceneHit>,
+    ) -> Result<(), RayError> {
+        if let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) {
+            if let Some(h) = self.tracer(i, Accel::LineSpace).closest_hit(&l.ray)? {
+                take(best, i, l.world(h));
+            }
+        }
+        Ok(())
+    }
+
+    /// [`World::closest_hit`] in local mode over the instances `among` only,
+    /// whose world boxes are `boxes[i]`: the same answer wherever `among`
+    /// holds every instance whose box the ray enters (the renderer's
+    /// screen rectangles promise that for camera rays).
+    pub fn closest_hit_among(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+        among: &[u32],
+        boxes: &[Aabb],
+    ) -> Result<Option<SceneHit>, RayError> {
+        debug_assert_eq!(self.mode, Mode::Local);
+        Ray::segment(origin, dir, tmin, tmax).check()?;
+        let inv = dir.recip();
+        let mut near = [(0f32, 0u32); crate::render::screen::PIXEL_MAX];
+        let mut k = 0;
+        for &i in among {
+            if let Some((t, _)) = boxes[i as usize].hit(origin, inv, tmin, tmax) {
+                near[k] = (t, i);
+                k += 1;
+            }
+        }
+        let near = &mut near[..k];
+        near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best: Option<SceneHit> = None;
+        for &(t, i) in near.iter() {
+            let tmax = best.map_or(tmax, |b| b.t);
+            if !(t <= tmax * crate::tlas::WIDEN) {
+                break;
+            }
+            self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best)?;
+        }
+        Ok(best)
     }
 
     /// Whether anything lies on `origin + t·dir`, `t` in `[tmin, tmax]`, or
