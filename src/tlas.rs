@@ -366,7 +366,11 @@ impl Tlas {
             TlasKind::List => {
                 let items = &self.nodes[self.tree..];
                 let mut hits = LIST_HITS.with(Cell::take);
-                hits.resize(items.len(), (0.0, 0));
+                // Grown once per thread, not cleared: `visit_items` writes
+                // before it reads.
+                if hits.len() < items.len() {
+                    hits.resize(items.len(), (0.0, 0));
+                }
                 r.visit_items(items, tmin, &mut tmax, &mut hits, &mut shrink);
                 LIST_HITS.with(|c| c.set(hits));
             }
