@@ -135,7 +135,8 @@ pub struct TlasNode {
 }
 
 impl TlasNode {
-    fn leaf(id: u32, b: Aabb) -> TlasNode {
+    /// An item: instance `id`'s box.
+    pub fn leaf(id: u32, b: Aabb) -> TlasNode {
         TlasNode {
             min: b.min.into(),
             a: id,
@@ -249,6 +250,29 @@ impl RayK {
             shrink(id, tmax);
         }
     }
+}
+
+/// [`Tlas::closest`]'s visits of one leaf: `items` (at most [`MAX_LEAF`])
+/// whose boxes the ray enters, nearest first, while within the shrinking
+/// `tmax`. For callers that know which boxes a ray can meet (the renderer's
+/// screen rectangles).
+pub fn closest_in(
+    items: &[TlasNode],
+    origin: Vec3,
+    dir: Vec3,
+    tmin: f32,
+    tmax: f32,
+    mut visit: impl FnMut(u32, f32) -> f32,
+) {
+    assert!(items.len() <= MAX_LEAF, "a leaf's worth of items");
+    let mut tmax = tmax;
+    let mut hits = [(0f32, 0u32); MAX_LEAF];
+    RayK::new(origin, dir).visit_items(items, tmin, &mut tmax, &mut hits, &mut |id, tmax| {
+        let t = visit(id, *tmax);
+        if t < *tmax {
+            *tmax = t;
+        }
+    });
 }
 
 thread_local! {

@@ -152,17 +152,17 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
         .map(|(y, ((color, hits), shadowed))| {
             let mut shadow_rays = 0u64;
             let mut last: Option<(u32, DAffine3)> = None;
-            let row = rects.as_ref().and_then(|r| screen::row(r, y as u32));
-            let mut among = [0u32; screen::PIXEL_MAX];
+            let row = rects
+                .as_ref()
+                .and_then(|r| screen::row(r, &boxes, y as u32));
+            let mut among = [bytemuck::Zeroable::zeroed(); screen::PIXEL_MAX];
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
                 let found = match row
                     .as_deref()
                     .and_then(|r| screen::at(r, x as u32, &mut among))
                 {
-                    Some(k) => {
-                        world.closest_hit_among(o, d, 0.0, f32::INFINITY, &among[..k], &boxes)?
-                    }
+                    Some(k) => world.closest_hit_among(o, d, 0.0, f32::INFINITY, &among[..k])?,
                     None => world.closest_hit(o, d, 0.0, f32::INFINITY)?,
                 };
                 let Some(hit) = found else {

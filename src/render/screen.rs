@@ -11,12 +11,13 @@
 use glam::DVec3;
 
 use super::Pinhole;
-use crate::tlas::Aabb;
+use crate::tlas::{Aabb, TlasNode, MAX_LEAF};
 
 /// Rectangles a row may hold before its pixels go to the top level.
 pub(crate) const ROW_MAX: usize = 16;
-/// Candidates a pixel may hold before it goes to the top level.
-pub(crate) const PIXEL_MAX: usize = 8;
+/// Candidates a pixel may hold before it goes to the top level: a
+/// top-level leaf's worth, visited as the top level visits a leaf.
+pub(crate) const PIXEL_MAX: usize = MAX_LEAF;
 
 /// Per instance, the inclusive pixel rectangle `[x0, x1, y0, y1]` its box
 /// may cover; `None` where no camera ray can enter it (empty, off-screen).
@@ -72,9 +73,13 @@ pub(crate) fn rects(cam: &Pinhole, boxes: &[Aabb], w: u32, h: u32) -> Vec<Option
         .collect()
 }
 
-/// The rectangles crossing row `y` as `(x0, x1, instance)`, or `None` if
-/// more than [`ROW_MAX`] do.
-pub(crate) fn row(rects: &[Option<[u32; 4]>], y: u32) -> Option<Vec<(u32, u32, u32)>> {
+/// The rectangles crossing row `y` as `(x0, x1, item)` (the instance's
+/// box and id, from `boxes`), or `None` if more than [`ROW_MAX`] do.
+pub(crate) fn row(
+    rects: &[Option<[u32; 4]>],
+    boxes: &[Aabb],
+    y: u32,
+) -> Option<Vec<(u32, u32, TlasNode)>> {
     let mut out = Vec::new();
     for (i, r) in rects.iter().enumerate() {
         if let Some([x0, x1, y0, y1]) = *r {
@@ -82,23 +87,27 @@ pub(crate) fn row(rects: &[Option<[u32; 4]>], y: u32) -> Option<Vec<(u32, u32, u
                 if out.len() == ROW_MAX {
                     return None;
                 }
-                out.push((x0, x1, i as u32));
+                out.push((x0, x1, TlasNode::leaf(i as u32, boxes[i])));
             }
         }
     }
     Some(out)
 }
 
-/// The instances of `row` whose rectangles cover column `x`, or `None` if
-/// more than [`PIXEL_MAX`] do.
-pub(crate) fn at(row: &[(u32, u32, u32)], x: u32, out: &mut [u32; PIXEL_MAX]) -> Option<usize> {
+/// The items of `row` whose rectangles cover column `x`, or `None` if more
+/// than [`PIXEL_MAX`] do.
+pub(crate) fn at(
+    row: &[(u32, u32, TlasNode)],
+    x: u32,
+    out: &mut [TlasNode; PIXEL_MAX],
+) -> Option<usize> {
     let mut k = 0;
-    for &(x0, x1, i) in row {
+    for &(x0, x1, item) in row {
         if x0 <= x && x <= x1 {
             if k == PIXEL_MAX {
                 return None;
             }
-            out[k] = i;
+            out[k] = item;
             k += 1;
         }
     }

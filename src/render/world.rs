@@ -20,7 +20,7 @@ use crate::geom::RayError;
 use crate::mesh::TriMesh;
 use crate::scene::{Placed, Scene};
 use crate::solid::SolidShafts;
-use crate::tlas::{Aabb, Tlas, TlasKind};
+use crate::tlas::{Aabb, Tlas, TlasKind, TlasNode};
 use crate::trace::{Accel, Hit, Ray, Shadow, Tracer};
 
 /// Which structure answers scene queries.
@@ -367,19 +367,9 @@ impl<'a> World<'a> {
                     }
                 }))
             }
-            Mode::Local => {
-                let mut best: Option<SceneHit> = None;
-                let mut err = None;
-                self.tlas.closest(origin, dir, tmin, tmax, |i, tmax| {
-                    if let Err(e) =
-                        self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best)
-                    {
-                        err = Some(e);
-                    }
-                    best.map_or(tmax, |b| b.t)
-                });
-                err.map_or(Ok(best), Err)
-            }
+            Mode::Local => self.closest_local(origin, dir, tmin, |visit| {
+                self.tlas.closest(origin, dir, tmin, tmax, visit)
+            }),
             Mode::Brute => {
                 let mut best: Option<SceneHit> = None;
                 for i in 0..self.placed.len() {
@@ -415,41 +405,43 @@ impl<'a> World<'a> {
         Ok(())
     }
 
-    /// [`World::closest_hit`] in local mode over the instances `among` only,
-    /// whose world boxes are `boxes[i]`: the same answer wherever `among`
-    /// holds every instance whose box the ray enters (the renderer's
-    /// screen rectangles promise that for camera rays).
+    /// Local mode's closest hit over the instances `walk` offers (calling
+    /// its visitor with each and the current `tmax`, as the top level does).
+    fn closest_local(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        walk: impl FnOnce(&mut dyn FnMut(u32, f32) -> f32),
+    ) -> Result<Option<SceneHit>, RayError> {
+        let mut best: Option<SceneHit> = None;
+        let mut err = None;
+        walk(&mut |i, tmax| {
+            if let Err(e) = self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best) {
+                err = Some(e);
+            }
+            best.map_or(tmax, |b| b.t)
+        });
+        err.map_or(Ok(best), Err)
+    }
+
+    /// [`World::closest_hit`] in local mode over the top-level `items` only
+    /// (instance boxes and ids, at most [`crate::tlas::MAX_LEAF`]): the same
+    /// answer wherever they hold every instance whose box the ray enters
+    /// (the renderer's screen rectangles promise that for camera rays).
     pub fn closest_hit_among(
         &self,
         origin: Vec3,
         dir: Vec3,
         tmin: f32,
         tmax: f32,
-        among: &[u32],
-        boxes: &[Aabb],
+        items: &[TlasNode],
     ) -> Result<Option<SceneHit>, RayError> {
         debug_assert_eq!(self.mode, Mode::Local);
         Ray::segment(origin, dir, tmin, tmax).check()?;
-        let inv = dir.recip();
-        let mut near = [(0f32, 0u32); crate::render::screen::PIXEL_MAX];
-        let mut k = 0;
-        for &i in among {
-            if let Some((t, _)) = boxes[i as usize].hit(origin, inv, tmin, tmax) {
-                near[k] = (t, i);
-                k += 1;
-            }
-        }
-        let near = &mut near[..k];
-        near.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        let mut best: Option<SceneHit> = None;
-        for &(t, i) in near.iter() {
-            let tmax = best.map_or(tmax, |b| b.t);
-            if !(t <= tmax * crate::tlas::WIDEN) {
-                break;
-            }
-            self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best)?;
-        }
-        Ok(best)
+        self.closest_local(origin, dir, tmin, |visit| {
+            crate::tlas::closest_in(items, origin, dir, tmin, tmax, visit)
+        })
     }
 
     /// Whether anything lies on `origin + t·dir`, `t` in `[tmin, tmax]`, or
