@@ -140,10 +140,17 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
     let mut shadowed = vec![false; w * h * nl.max(1)];
-    // Camera rays go to the few boxes their pixels' rectangles name.
-    let boxes = world.tlas.instance_boxes();
-    let rects = (world.mode == world::Mode::Local && w > 0 && h > 0)
-        .then(|| screen::rects(&cam, &boxes, w as u32, h as u32));
+    // Camera rays go to the few boxes their pixels' rectangles name (local
+    // mode with the BVH; the list stays the thesis's method as it was).
+    let culling = (world.mode == world::Mode::Local
+        && world.tlas.kind() == crate::tlas::TlasKind::Bvh
+        && w > 0
+        && h > 0)
+        .then(|| {
+            let boxes = world.tlas.instance_boxes();
+            let rects = screen::rects(&cam, &boxes, w as u32, h as u32);
+            (boxes, rects)
+        });
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
@@ -152,9 +159,9 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
         .map(|(y, ((color, hits), shadowed))| {
             let mut shadow_rays = 0u64;
             let mut last: Option<(u32, DAffine3)> = None;
-            let row = rects
+            let row = culling
                 .as_ref()
-                .and_then(|r| screen::row(r, &boxes, y as u32));
+                .and_then(|(boxes, rects)| screen::row(rects, boxes, y as u32));
             let mut among = [bytemuck::Zeroable::zeroed(); screen::PIXEL_MAX];
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
