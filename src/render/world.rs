@@ -62,6 +62,9 @@ pub struct World<'a> {
     /// Solid root shafts per asset (global mode: of the global asset), built
     /// only for [`Shadow::Solid`].
     solid: Option<Vec<SolidShafts>>,
+    /// A line-space tracer per asset, made once: per (ray, instance) visit
+    /// making it from the file's header cost about 2% of a frame.
+    tracers: Vec<Tracer<'a>>,
 }
 
 /// Places every instance of `scene` at `frame`; an instance whose motion
@@ -146,6 +149,11 @@ impl<'a> World<'a> {
             frame,
             global,
             solid: None,
+            tracers: scene
+                .assets
+                .iter()
+                .map(|a| Tracer::new(a.asset.view(), Accel::LineSpace))
+                .collect(),
         })
     }
 
@@ -234,7 +242,10 @@ impl<'a> World<'a> {
 
     fn tracer(&self, instance: usize, accel: Accel) -> Tracer<'_> {
         let asset = self.scene.instances[instance].asset as usize;
-        let t = Tracer::new(self.scene.assets[asset].asset.view(), accel);
+        let t = match accel {
+            Accel::LineSpace => self.tracers[asset],
+            _ => Tracer::new(self.scene.assets[asset].asset.view(), accel),
+        };
         match &self.solid {
             Some(s) => t.with_solid(&s[asset]),
             None => t,
