@@ -450,6 +450,9 @@ impl<'a> World<'a> {
     ) -> Result<Option<SceneHit>, RayError> {
         debug_assert_eq!(self.mode, Mode::Local);
         Ray::segment(origin, dir, tmin, tmax).check()?;
+        if items.is_empty() {
+            return Ok(None);
+        }
         self.closest_local(origin, dir, tmin, |visit| {
             crate::tlas::closest_in(items, origin, dir, tmin, tmax, visit)
         })
