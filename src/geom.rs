@@ -286,6 +286,17 @@ pub fn tri_box_overlap(center: DVec3, half: DVec3, tri: [DVec3; 3]) -> bool {
 }
 
 /// Whether a triangle is usable: finite coordinates and non-zero area.
+/// The eight corners of the box `[lo, hi]`.
+pub(crate) fn corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
+    std::array::from_fn(|c| {
+        DVec3::new(
+            if c & 1 == 0 { lo.x } else { hi.x },
+            if c & 2 == 0 { lo.y } else { hi.y },
+            if c & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
+}
+
 pub fn triangle_is_valid(v: [Vec3; 3]) -> bool {
     if !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite()) {
         return false;

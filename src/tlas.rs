@@ -622,7 +622,7 @@ impl Builder<'_> {
             // ratio) of reaching it. A leaf (the smaller tree) unless the
             // split saves a fifth, or where that is unknown (no SAH split,
             // empty or infinite area). Measured (callgrind, 160×120 frames):
-            // 1-2% more instructions than one-instance leaves, for two
+            // 0.7–2.3% more instructions than one-instance leaves, for two
             // thirds of the top level's bytes.
             let area = ids
                 .iter()

@@ -8,8 +8,6 @@
 //! tested by the same slab test as the top level's; rows crossed by many
 //! rectangles, and boxes reaching behind the eye, fall back to the top level.
 
-use glam::DVec3;
-
 use super::Pinhole;
 use crate::tlas::{Aabb, TlasNode, MAX_LEAF};
 
@@ -36,12 +34,7 @@ pub(crate) fn rects(cam: &Pinhole, boxes: &[Aabb], w: u32, h: u32) -> Vec<Option
             }
             let (lo, hi) = (b.min.as_dvec3(), b.max.as_dvec3());
             let (mut s0, mut s1) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-            for c in 0..8 {
-                let p = DVec3::new(
-                    if c & 1 == 0 { lo.x } else { hi.x },
-                    if c & 2 == 0 { lo.y } else { hi.y },
-                    if c & 4 == 0 { lo.z } else { hi.z },
-                );
+            for p in crate::geom::corners(lo, hi) {
                 let v = p - eye;
                 let a = v.dot(f);
                 // Reaching to or behind the eye's plane: any ray may enter.

@@ -62,8 +62,8 @@ pub struct World<'a> {
     /// Solid root shafts per asset (global mode: of the global asset), built
     /// only for [`Shadow::Solid`].
     solid: Option<Vec<SolidShafts>>,
-    /// A line-space tracer per asset, made once: per (ray, instance) visit
-    /// making it from the file's header cost about 2% of a frame.
+    /// A line-space tracer per asset, made once: making it from the file's
+    /// header per (ray, instance) visit cost 1.6% of a frame's instructions.
     tracers: Vec<Tracer<'a>>,
 }
 

@@ -304,7 +304,10 @@ impl Scene {
                 .transpose()
                 .map_err(|e| anyhow::anyhow!(at(&e)))?;
             let frame0 = motion.as_ref().map_or(transform, |m| m.at(0.0));
-            placed.push(Placed::new(a, frame0).map_err(|e| anyhow::anyhow!(at(&e)))?);
+            check_affine(&frame0)
+                .and_then(|()| Placed::new(a, frame0))
+                .map(|p| placed.push(p))
+                .map_err(|e| anyhow::anyhow!(at(&e)))?;
             instances.push(Instance {
                 asset,
                 material,

@@ -76,12 +76,7 @@ impl Placed {
             DVec3::from(h.bounds_max.map(f64::from)),
         );
         let mut bounds = Aabb::empty();
-        for c in 0..8 {
-            let p = DVec3::new(
-                if c & 1 == 0 { lo.x } else { hi.x },
-                if c & 2 == 0 { lo.y } else { hi.y },
-                if c & 4 == 0 { lo.z } else { hi.z },
-            );
+        for p in crate::geom::corners(lo, hi) {
             bounds = bounds.grow(m.transform_point3(p).as_vec3());
         }
         let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
