@@ -634,15 +634,17 @@ impl<'a> Tracer<'a> {
         // rays from inside a root box through empty space (a camera inside
         // Sponza), whose lookups may have been empty.
         let skip_start = use_ls && stop_level >= self.depth && t_start > t_near;
+        // The current frame `f` lives in locals (the ancestors in `stack`):
+        // updating it in place in the stack array made each step wait on
+        // its own partial stores (store-to-load forwarding fails).
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
-        stack[0] = self.frame(&w, 0, 0, base0, t_start, t_end);
+        let mut f = self.frame(&w, 0, 0, base0, t_start, t_end);
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
         let mut mail = L::Mail::new();
         let nn = n as i32;
         loop {
-            let f = &mut stack[sp];
             if best_t + w.slack < f.t_cur {
                 return best;
             }
@@ -658,23 +660,29 @@ impl<'a> Tracer<'a> {
             } else {
                 2
             };
-            let t_exit = tn[axis];
             let idx = f.idx;
             let t_in = f.t_cur;
-            let node = f.node;
-            let f_end = f.t_end;
-            // Advance this frame past the cell before visiting it.
+            // Advance this frame past the cell before visiting it (per axis,
+            // without a runtime index, so the frame stays in registers).
             let sc = &w.scale[sp];
-            f.idx[axis] += w.step[axis];
-            f.next[axis] = f.base[axis] + (f.idx[axis] + w.pos[axis] as i32) as f32 * sc[axis];
+            let (mut t_exit, mut left) = (0.0, false);
+            for k in 0..3 {
+                let on = k == axis;
+                let i = f.idx[k] + w.step[k];
+                let t = f.base[k] + (i + w.pos[k] as i32) as f32 * sc[k];
+                t_exit = if on { tn[k] } else { t_exit };
+                f.idx[k] = if on { i } else { f.idx[k] };
+                f.next[k] = if on { t } else { f.next[k] };
+                left |= on && i as u32 >= n;
+            }
             f.t_cur = t_exit;
-            let exhausted = f.idx[axis] as u32 >= n || t_exit > f_end;
+            let exhausted = left || t_exit > f.t_end;
             let lin = (idx[0] + nn * (idx[1] + nn * idx[2])) as usize;
-            let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
+            let word = self.view.occupancy[f.node as usize * self.wo + (lin >> 5)];
             let b = 1u32 << (lin & 31);
             let mut pushed = false;
             if word.bits & b != 0 {
-                let child = self.view.children[node as usize]
+                let child = self.view.children[f.node as usize]
                     + word.rank
                     + (word.bits & (b - 1)).count_ones();
                 if sp + 1 == self.depth {
@@ -687,8 +695,8 @@ impl<'a> Tracer<'a> {
                 } else {
                     // The child's chord: it enters where the last per-axis entry
                     // boundary lies and leaves at this cell's exit.
-                    let base = stack[sp].base;
-                    let cbase: [f32; 3] = std::array::from_fn(|k| base[k] + idx[k] as f32 * sc[k]);
+                    let cbase: [f32; 3] =
+                        std::array::from_fn(|k| f.base[k] + idx[k] as f32 * sc[k]);
                     let (mut c_near, mut c_in) = (f32::NEG_INFINITY, 0);
                     for k in 0..3 {
                         let e = if w.pos[k] { cbase[k] } else { cbase[k] + sc[k] };
@@ -703,8 +711,10 @@ impl<'a> Tracer<'a> {
                         if sp + 1 >= stop_level && t_in >= stop_t {
                             return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));
                         }
+                        let t_end = t_exit.min(f.t_end);
+                        stack[sp] = f;
                         sp += 1;
-                        stack[sp] = self.frame(&w, sp, child, cbase, t_in, t_exit.min(f_end));
+                        f = self.frame(&w, sp, child, cbase, t_in, t_end);
                         pushed = true;
                     }
                 }
@@ -716,7 +726,7 @@ impl<'a> Tracer<'a> {
                         return best;
                     }
                     sp -= 1;
-                    let f = &stack[sp];
+                    f = stack[sp];
                     if f.idx.iter().all(|&i| (i as u32) < n) && f.t_cur <= f.t_end {
                         break;
                     }
