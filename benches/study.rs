@@ -1112,16 +1112,53 @@ fn dynamic_ron(info: &MeshInfo, mesh: &Path) -> String {
     )
 }
 
+/// Renders every frame of `scene` (update, then render) and gives its row
+/// of the dynamic table.
+fn dynamic_row(label: &str, triangles: String, scene: &Scene) -> String {
+    let frames = scene.frames.max(1);
+    progress(format!("dynamic: {label}, {frames} frames"));
+    let mut world =
+        World::new(scene, Mode::Local, TlasKind::Bvh, 0.0, None).expect("placing the instances");
+    let (mut update, mut rend, mut rays) = (0.0, 0.0, 0u64);
+    for k in 0..frames {
+        let t = Instant::now();
+        if k > 0 {
+            world.update(k as f64, None).expect("moving the instances");
+        }
+        update += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let f = render::render(&world, &scene.camera, Shadow::Exact).expect("rendering");
+        rend += t.elapsed().as_secs_f64();
+        rays += f.primary_rays + f.shadow_rays;
+    }
+    let total = update + rend;
+    let share = update / total;
+    format!(
+        "| {label} | {triangles} | {} | {} | {frames} | **{:.2}** | {:.1} | {:.1} | {:.4} | {:.4}% | {} | {:.2} |",
+        scene.instances.len(),
+        scene.lights.len(),
+        frames as f64 / total,
+        total / frames as f64 * 1e3,
+        rend / frames as f64 * 1e3,
+        update / (frames - 1).max(1) as f64 * 1e3,
+        share * 100.0,
+        if share < 0.01 { "yes" } else { "**no**" },
+        rays as f64 / rend / 1e6
+    )
+}
+
 fn dynamic(quick: bool) {
     let mut r = Report::new("dynamic", quick);
-    let frames = 30u32;
     let tmp = tempfile::tempdir().expect("temp dir");
     r.line(format!(
-        "Animated scenes at 640×480 on all cores ({} threads), {frames} frames, LOCAL line spaces \
-         (n 6, d 3), BVH top level, exact shadows, two lights. Per frame after the first: update \
-         = new transforms + instance boxes + top-level refit (`World::update`), then the render. \
-         Scene: 8 white instances rotating about x (Velocity(axis: (1,0,0), degrees: 3)), one red \
-         translating along x, one blue static.{}\n",
+        "Animated scenes at 640×480 on all cores ({} threads), LOCAL line spaces (n 6, d 3), \
+         BVH top level, exact shadows. Per frame after the first: update = new transforms + \
+         instance boxes + top-level refit (`World::update`), then the render. The bundled \
+         `scenes/dynamic-*.ron`: a floor (6 × 6, filling most of the frame), five white \
+         instances rotating about x, a red one translating along x, a blue one static, one \
+         point light, 60 frames. The generated ones (no floor, 30 frames, two lights): 8 white \
+         instances rotating about x (Velocity(axis: (1,0,0), degrees: 3)), one red translating \
+         along x, one blue static.{}\n",
         rayon::current_num_threads(),
         if quick {
             " (`--quick` changes nothing here.)"
@@ -1129,8 +1166,18 @@ fn dynamic(quick: bool) {
             ""
         }
     ));
-    r.line("| scene | triangles per instance | instances | FPS | mean frame ms | mean render ms | mean update ms | update / frame | < 1%? | Mrays/s |");
-    r.line("|---|---|---|---|---|---|---|---|---|---|");
+    r.line("| scene | triangles per instance | instances | lights | frames | FPS | mean frame ms | mean render ms | mean update ms | update / frame | < 1%? | Mrays/s |");
+    r.line("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for file in ["scenes/dynamic-bunnies.ron", "scenes/dynamic-dragons.ron"] {
+        let scene = load(&repo(file));
+        let triangles = scene
+            .assets
+            .iter()
+            .map(|a| format!("{} {}", a.name, a.asset.header.triangle_count))
+            .collect::<Vec<_>>()
+            .join(" + ");
+        r.line(dynamic_row(&format!("`{file}`"), triangles, &scene));
+    }
     for (label, file) in [
         ("bunny", "stanford-bunny.obj"),
         ("dragon res2", "dragon_vrip_res2.ply.gz"),
@@ -1142,34 +1189,10 @@ fn dynamic(quick: bool) {
             &dynamic_ron(&info, &info.lsb),
         );
         let scene = load(&path);
-        progress(format!("dynamic: {label}, {frames} frames"));
-        let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None)
-            .expect("placing the instances");
-        let (mut update, mut rend, mut rays) = (0.0, 0.0, 0u64);
-        for k in 0..frames {
-            let t = Instant::now();
-            if k > 0 {
-                world.update(k as f64, None).expect("moving the instances");
-            }
-            update += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let f = render::render(&world, &scene.camera, Shadow::Exact).expect("rendering");
-            rend += t.elapsed().as_secs_f64();
-            rays += f.primary_rays + f.shadow_rays;
-        }
-        let total = update + rend;
-        let share = update / total;
-        r.line(format!(
-            "| {label} | {} | {} | **{:.2}** | {:.1} | {:.1} | {:.4} | {:.4}% | {} | {:.2} |",
-            info.triangles,
-            scene.instances.len(),
-            frames as f64 / total,
-            total / frames as f64 * 1e3,
-            rend / frames as f64 * 1e3,
-            update / (frames - 1) as f64 * 1e3,
-            share * 100.0,
-            if share < 0.01 { "yes" } else { "**no**" },
-            rays as f64 / rend / 1e6
+        r.line(dynamic_row(
+            &format!("generated, {label}"),
+            info.triangles.to_string(),
+            &scene,
         ));
     }
     r.line(
