@@ -170,7 +170,8 @@ pub const MAX_EXTENT: f64 = (1u64 << 40) as f64;
 /// The source content hash stored in a baked file: XXH3-128 of the file's
 /// bytes, streamed through a small buffer (a cache check on every run should
 /// not copy the whole source into fresh memory first: that took twice as
-/// long as hashing it).
+/// long as hashing it), followed for glTF by the buffers it keeps in other
+/// files (a `.gltf`'s `.bin`), so that editing those makes a bake stale too.
 pub fn source_hash(path: &Path) -> std::io::Result<[u8; 16]> {
     use std::io::Read;
     let mut file = std::fs::File::open(path)?;
@@ -178,12 +179,18 @@ pub fn source_hash(path: &Path) -> std::io::Result<[u8; 16]> {
     let mut h = xxhash_rust::xxh3::Xxh3::new();
     loop {
         match file.read(&mut buf) {
-            Ok(0) => return Ok(h.digest128().to_le_bytes()),
+            Ok(0) => break,
             Ok(k) => h.update(&buf[..k]),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => return Err(e),
         }
     }
+    if crate::mesh::is_gltf(path) {
+        for data in crate::mesh::gltf::external_buffers(path).map_err(std::io::Error::other)? {
+            h.update(&data);
+        }
+    }
+    Ok(h.digest128().to_le_bytes())
 }
 
 /// Bakes a mesh into `.lsb` bytes. `on_phase` hears the name of each phase as

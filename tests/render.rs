@@ -388,6 +388,40 @@ fn bakes_are_cached_and_rebaked_when_stale() {
     assert!(s.assets[0].origin.path.starts_with(&cache));
 }
 
+/// A `.gltf` keeps its geometry in a `.bin` beside it: editing only that
+/// makes the cached bake stale as well.
+#[test]
+fn editing_a_gltf_buffer_makes_its_bake_stale() {
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["transforms.gltf", "transforms.bin"] {
+        std::fs::copy(format!("{ROOT}/tests/data/meshes/{f}"), dir.path().join(f)).unwrap();
+    }
+    let p = dir.path().join("s.ron");
+    std::fs::write(
+        &p,
+        r#"Scene(camera: (eye: (0, 0, 9), target: (0, 0, 0)),
+        meshes: { "t": (path: "transforms.gltf", n: 2, depth: 2) }, instances: [(mesh: "t")])"#,
+    )
+    .unwrap();
+    let local = LoadOptions::default();
+    let bounds = |s: &Scene| s.assets[0].asset.header.bounds_max;
+    let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
+    assert!(s.times.bake > 0.0);
+    let before = bounds(&s);
+    drop(s);
+    let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
+    assert_eq!(s.times.bake, 0.0, "a valid cached bake is reused");
+    drop(s);
+    // Vertex 1 of the first mesh, (1, 0, 0), moves to x = 1.5.
+    let bin = dir.path().join("transforms.bin");
+    let mut bytes = std::fs::read(&bin).unwrap();
+    bytes[12..16].copy_from_slice(&1.5f32.to_le_bytes());
+    std::fs::write(&bin, bytes).unwrap();
+    let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
+    assert!(s.times.bake > 0.0, "an edited .bin must be re-baked");
+    assert_ne!(bounds(&s), before, "the new bake sees the edited buffer");
+}
+
 /// Approximate shadows only ever add "blocked" answers: every shadow ray that
 /// exact tracing finds blocked stays blocked, and the primary hits do not
 /// change. With `near` beyond the scene they are exact.

@@ -21,6 +21,42 @@ pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
     Ok(flattener.mesh)
 }
 
+/// The contents of the buffers that `path` (`.gltf` or `.glb`) keeps in
+/// other files (relative or `file:` URIs), in buffer order: the geometry
+/// depends on them as much as on the file, so the cache's content hash
+/// covers them. Only the JSON is read unless such a buffer exists.
+pub fn external_buffers(path: &Path) -> Result<Vec<Vec<u8>>, MeshError> {
+    let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
+    // A GLB's JSON chunk follows its 12-byte header and 8-byte chunk header.
+    let json = match bytes.get(..4) {
+        Some(b"glTF") => {
+            let len = bytes
+                .get(12..16)
+                .map(|l| u32::from_le_bytes(l.try_into().unwrap()));
+            len.and_then(|l| bytes.get(20..20 + l as usize))
+                .unwrap_or(&[])
+        }
+        _ => &bytes[..],
+    };
+    let external = |uri: &str| !uri.starts_with("data:");
+    let root = ::gltf::json::Root::from_slice(json)
+        .map_err(|e| MeshError::parse(path, None, format!("invalid glTF: {e}")))?;
+    if !root
+        .buffers
+        .iter()
+        .any(|b| b.uri.as_deref().is_some_and(external))
+    {
+        return Ok(Vec::new());
+    }
+    let (document, buffers) = read(path)?;
+    Ok(document
+        .buffers()
+        .zip(buffers)
+        .filter(|(b, _)| matches!(b.source(), buffer::Source::Uri(u) if external(u)))
+        .map(|(_, data)| data.0)
+        .collect())
+}
+
 /// Reads and validates a glTF file and its buffers. Every error names `path`.
 pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     // Read the file here so that every error from the gltf crate is about content.

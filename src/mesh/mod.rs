@@ -57,19 +57,29 @@ impl MeshError {
     }
 }
 
+/// The file name in lower case (extensions are matched case-insensitively).
+fn lower_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
+}
+
+/// Whether `path` names a glTF file (`.gltf` or `.glb`).
+pub fn is_gltf(path: &Path) -> bool {
+    let name = lower_name(path);
+    name.ends_with(".gltf") || name.ends_with(".glb")
+}
+
 /// Loads a mesh, choosing the loader by file extension (case-insensitive).
 pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
+    let name = lower_name(path);
     if name.ends_with(".obj") {
         obj::load(path)
     } else if name.ends_with(".ply") {
         ply::load(path, false)
     } else if name.ends_with(".ply.gz") {
         ply::load(path, true)
-    } else if name.ends_with(".gltf") || name.ends_with(".glb") {
+    } else if is_gltf(path) {
         gltf::load(path)
     } else {
         Err(MeshError::UnsupportedFormat {
