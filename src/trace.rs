@@ -162,7 +162,15 @@ pub struct Tracer<'a> {
     solid: Option<&'a [u32]>,
     /// Whether leaves hold [`LARGE_LEAF`] or more references on average.
     large_leaves: bool,
+    /// Whether the triangles outgrow [`PREFETCH_FROM`] bytes: only then is a
+    /// leaf's triangles' prefetch worth its loop.
+    prefetch: bool,
+    /// Per level: lookup margin in patch units (the same for every ray).
+    margin: [f32; MAX_DEPTH as usize],
 }
+
+/// Triangle arrays smaller than this stay in cache between rays.
+const PREFETCH_FROM: usize = 1 << 18;
 
 /// Early answers a shadow walk may give (see [`Shadow`]): "blocked" at a
 /// filled shaft of depth >= `level` entered beyond internal `t`, or at a
@@ -321,14 +329,20 @@ struct Walk {
     /// Per level, per axis: `t` per cell, and cells per unit `t`.
     scale: [[f32; 3]; MAX_DEPTH as usize],
     inv_scale: [[f32; 3]; MAX_DEPTH as usize],
-    /// Per level: lookup margin in patch units.
-    margin: [f32; MAX_DEPTH as usize],
     slack: f32,
 }
 
 impl<'a> Tracer<'a> {
     pub fn new(view: AssetView<'a>, accel: Accel) -> Tracer<'a> {
         let h = view.header;
+        let (nf, root_size) = (h.n as f32, h.root_size);
+        let cell0 = root_size / nf;
+        let mut margin = [0.0; MAX_DEPTH as usize];
+        let mut div = 1.0f32;
+        for m in margin.iter_mut().take(h.depth as usize) {
+            *m = PATCH_SHRINK as f32 + LOOKUP_ERROR * root_size * div / cell0;
+            div *= nf;
+        }
         Tracer {
             view,
             n: h.n,
@@ -340,6 +354,8 @@ impl<'a> Tracer<'a> {
             accel,
             solid: None,
             large_leaves: u64::from(h.leaf_refs) >= LARGE_LEAF * u64::from(h.leaves.max(1)),
+            prefetch: std::mem::size_of_val(view.triangles) >= PREFETCH_FROM,
+            margin,
         }
     }
 
@@ -434,7 +450,9 @@ impl<'a> Tracer<'a> {
             v.leaf_offsets[leaf + 1] as usize,
         );
         let list = &v.leaf_tris[a..b];
-        prefetch_triangles(v.triangles, list);
+        if self.prefetch {
+            prefetch_triangles(v.triangles, list);
+        }
         L::test::<ANY>(self, list, s, best, mail)
     }
 
@@ -487,7 +505,7 @@ impl<'a> Tracer<'a> {
     ) -> Option<usize> {
         let n = self.n;
         let inv = &w.inv_scale[level];
-        let m = w.margin[level];
+        let m = self.margin[level];
         let pa = patch_of(n, a_in, |k| (t_near - base[k]) * inv[k], m)?;
         let pb = patch_of(n, a_out, |k| (t_far - base[k]) * inv[k], m)?;
         let fa = 2 * a_in + (!w.pos[a_in]) as usize;
@@ -574,7 +592,6 @@ impl<'a> Tracer<'a> {
             step: pos.map(|p| if p { 1 } else { -1 }),
             scale: [[0.0; 3]; MAX_DEPTH as usize],
             inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
-            margin: [0.0; MAX_DEPTH as usize],
             slack: 0.0,
         };
         let cells_per_t: [f32; 3] = std::array::from_fn(|k| dir[k] / cell0);
@@ -584,7 +601,6 @@ impl<'a> Tracer<'a> {
                 w.scale[l][k] = cell0 * inv[k] / div;
                 w.inv_scale[l][k] = cells_per_t[k] * div;
             }
-            w.margin[l] = PATCH_SHRINK as f32 + LOOKUP_ERROR * self.root_size * div / cell0;
             div *= nf;
         }
         // Root frame.
