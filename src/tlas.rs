@@ -265,6 +265,12 @@ pub fn closest_in(
     mut visit: impl FnMut(u32, f32) -> f32,
 ) {
     assert!(items.len() <= MAX_LEAF, "a leaf's worth of items");
+    // One candidate needs no order: its box test would only repeat the
+    // root-box test its visit makes (a floor pixel's usual case).
+    if let [only] = items {
+        visit(only.a, tmax);
+        return;
+    }
     let mut tmax = tmax;
     let mut hits = [(0f32, 0u32); MAX_LEAF];
     RayK::new(origin, dir).visit_items(items, tmin, &mut tmax, &mut hits, &mut |id, tmax| {
