@@ -69,7 +69,8 @@ pub struct Header {
     pub bounds_max: [f32; 3],
     /// Source-frame position of the local origin: `source = local + frame_offset`.
     pub frame_offset: [f64; 3],
-    /// xxh3-128 of the source file's bytes (little-endian).
+    /// xxh3-128 of the source file's bytes, for glTF followed by the buffers
+    /// it keeps in other files (little-endian).
     pub source_hash: [u8; 16],
     /// Triangles in the source, dropped ones included.
     pub triangle_count: u32,

@@ -254,8 +254,8 @@ impl RayK {
 
 /// [`Tlas::closest`]'s visits of one leaf: `items` (at most [`MAX_LEAF`])
 /// whose boxes the ray enters, nearest first, while within the shrinking
-/// `tmax`. For callers that know which boxes a ray can meet (the renderer's
-/// screen rectangles).
+/// `tmax`; a single item is visited without its box test. For callers that
+/// know which boxes a ray can meet (the renderer's screen rectangles).
 pub fn closest_in(
     items: &[TlasNode],
     origin: Vec3,

@@ -177,6 +177,25 @@ fn errors_name_file_and_line() {
     let lonely = dir.path().join("transforms.gltf");
     std::fs::copy(fixture("transforms.gltf"), &lonely).unwrap();
     assert_contains(&error_text(&lonely), &["transforms.gltf:", "buffer"]);
+    // A buffer URI whose percent escapes are not UTF-8 (the gltf crate
+    // would panic decoding it), as a mesh and in the cache's content hash.
+    let bad_uri = dir.path().join("bad-uri.gltf");
+    let text = std::fs::read_to_string(fixture("transforms.gltf")).unwrap();
+    std::fs::write(&bad_uri, text.replace("transforms.bin", "%FF.bin")).unwrap();
+    assert_contains(
+        &error_text(&bad_uri),
+        &["bad-uri.gltf:", "%FF.bin", "UTF-8"],
+    );
+    let hash = linespace::bake::source_hash(&bad_uri)
+        .unwrap_err()
+        .to_string();
+    assert_contains(&hash, &["bad-uri.gltf:", "%FF.bin"]);
+    // A GLB cut inside its JSON chunk.
+    let cut = dir.path().join("cut.glb");
+    let glb = std::fs::read(fixture("transforms.glb")).unwrap();
+    std::fs::write(&cut, &glb[..40]).unwrap();
+    let hash = linespace::bake::source_hash(&cut).unwrap_err().to_string();
+    assert_contains(&hash, &["cut.glb:", "JSON chunk runs past the end"]);
     let unknown = fixture("mesh.stl");
     assert!(matches!(
         load(&unknown),

@@ -24,22 +24,33 @@ pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
 /// The contents of the buffers that `path` (`.gltf` or `.glb`) keeps in
 /// other files (relative or `file:` URIs), in buffer order: the geometry
 /// depends on them as much as on the file, so the cache's content hash
-/// covers them. Only the JSON is read unless such a buffer exists.
+/// covers them. Only the JSON is read (of a GLB, its first chunk) unless
+/// such a buffer exists.
 pub fn external_buffers(path: &Path) -> Result<Vec<Vec<u8>>, MeshError> {
-    let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
-    // A GLB's JSON chunk follows its 12-byte header and 8-byte chunk header.
-    let json = match bytes.get(..4) {
-        Some(b"glTF") => {
-            let len = bytes
-                .get(12..16)
-                .map(|l| u32::from_le_bytes(l.try_into().unwrap()));
-            len.and_then(|l| bytes.get(20..20 + l as usize))
-                .unwrap_or(&[])
+    use std::io::Read;
+    let io = |e| MeshError::io(path, e);
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    // A GLB: a 12-byte header, then the JSON chunk's length, type and bytes.
+    let mut head = Vec::with_capacity(20);
+    (&mut file).take(20).read_to_end(&mut head).map_err(io)?;
+    let json = if head.starts_with(b"glTF") {
+        let bad = |what: &str| MeshError::parse(path, None, format!("invalid GLB: {what}"));
+        if head.len() < 20 || head[16..20] != *b"JSON" {
+            return Err(bad("no JSON chunk after the header"));
         }
-        _ => &bytes[..],
+        let len = u32::from_le_bytes([head[12], head[13], head[14], head[15]]) as u64;
+        let mut json = Vec::new();
+        file.take(len).read_to_end(&mut json).map_err(io)?;
+        if json.len() as u64 != len {
+            return Err(bad("the JSON chunk runs past the end of the file"));
+        }
+        json
+    } else {
+        file.read_to_end(&mut head).map_err(io)?;
+        head
     };
     let external = |uri: &str| !uri.starts_with("data:");
-    let root = ::gltf::json::Root::from_slice(json)
+    let root = ::gltf::json::Root::from_slice(&json)
         .map_err(|e| MeshError::parse(path, None, format!("invalid glTF: {e}")))?;
     if !root
         .buffers
@@ -81,6 +92,19 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
         ));
     }
     let document = Document::from_json(json).map_err(invalid)?;
+    // The gltf crate percent-decodes relative URIs with an unwrap (a panic
+    // on a bad escape): refuse those here.
+    for b in document.buffers() {
+        if let buffer::Source::Uri(uri) = b.source() {
+            if !uri.contains(':') && urlencoding::decode(uri).is_err() {
+                return Err(MeshError::parse(
+                    path,
+                    None,
+                    format!("buffer {}: URI {uri:?} does not decode to UTF-8", b.index()),
+                ));
+            }
+        }
+    }
     let base = path.parent().unwrap_or(Path::new(""));
     let buffers = ::gltf::import_buffers(&document, Some(base), blob)
         .map_err(|e| MeshError::parse(path, None, format!("loading buffers: {e}")))?;

@@ -60,9 +60,11 @@ pub fn resolve(
 
 /// As [`resolve`], for part `part` of a source holding several meshes (a
 /// glTF mesh index), which `load` reads; cached as `STEM.meshK.nNdD.lsb`.
+/// A part comes with the source's content hash ([`bake::source_hash`]),
+/// which the caller computes once for all its parts.
 pub fn resolve_part(
     path: &Path,
-    part: Option<usize>,
+    part: Option<(usize, [u8; 16])>,
     params: Option<Params>,
     cache_dir: Option<&Path>,
     load: &mut dyn FnMut() -> Result<crate::mesh::TriMesh>,
@@ -88,8 +90,12 @@ pub fn resolve_part(
     let params = params.unwrap_or_default();
     bake::check_params(params)?;
     let t = Instant::now();
-    let hash = bake::source_hash(path).with_context(|| format!("reading {}", path.display()))?;
+    let hash = match part {
+        Some((_, hash)) => hash,
+        None => bake::source_hash(path).with_context(|| format!("reading {}", path.display()))?,
+    };
     let check_seconds = t.elapsed().as_secs_f64();
+    let part = part.map(|(k, _)| k);
     let candidates = candidates(path, part, params, cache_dir);
     for c in &candidates {
         let t = Instant::now();

@@ -80,12 +80,17 @@ pub(super) fn load(
             used.push(*m);
         }
     }
+    // One content hash serves every mesh's cache check.
+    let t = std::time::Instant::now();
+    let hash =
+        crate::bake::source_hash(path).with_context(|| format!("reading {}", path.display()))?;
+    times.check += t.elapsed().as_secs_f64();
     let mut assets = Vec::with_capacity(used.len());
     let mut materials = Vec::with_capacity(used.len() + 1);
     for &k in &used {
         let (asset, origin) = cache::resolve_part(
             path,
-            Some(k),
+            Some((k, hash)),
             None,
             opts.cache_dir.as_deref(),
             &mut || Ok(mesh(path, &doc, &buffers, k)?),
