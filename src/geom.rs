@@ -94,7 +94,8 @@ impl Prepared {
     /// triangles are never both missed.
     #[inline(always)]
     pub fn intersect(&self, v: &[f32; 9], tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
-        self.intersect_with(v, tmin, tmax, self.axis_order())
+        let h = self.intersect_lanes([v], tmin, tmax, self.axis_order());
+        (h.hits != 0).then_some((h.t[0], h.b1[0], h.b2[0]))
     }
 
     /// The ray's axis order, read at run time.
@@ -102,70 +103,98 @@ impl Prepared {
         RuntimeAxes(self.kx, self.ky, self.kz)
     }
 
-    /// [`Self::intersect`] with the axis order given by `axes`: this ray's
-    /// (from [`Self::axis_order`] or [`with_axes`]), so the vertex offsets
-    /// can be constants.
+    /// [`Self::intersect`] for `L` triangles at once, one per lane, with the
+    /// axis order given by `axes`: this ray's (from [`Self::axis_order`] or
+    /// [`with_axes`]), so the vertex offsets can be constants. Each lane
+    /// does the single test's operations in the same order, so its answer
+    /// is bit for bit the single test's; but every lane is computed to the
+    /// end and the decisions are combined without branches, so a leaf's
+    /// misses cost no mispredicted jumps and the lanes share vector
+    /// instructions.
     #[inline(always)]
-    pub(crate) fn intersect_with(
+    pub(crate) fn intersect_lanes<const L: usize>(
         &self,
-        v: &[f32; 9],
+        v: [&[f32; 9]; L],
         tmin: f32,
         tmax: f32,
         axes: impl AxisOrder,
-    ) -> Option<(f32, f32, f32)> {
+    ) -> LaneHits<L> {
         let (kx, ky, kz) = axes.get();
-        debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
         let o = self.origin;
         let (ox, oy, oz) = (o[kx], o[ky], o[kz]);
-        // Vertex i's coordinates relative to the origin, permuted so the
-        // direction's dominant axis is z.
-        let vert = |i: usize| {
+        // Coordinate k of vertex i of every lane, relative to the origin.
+        let coord = |i: usize, k: usize, ok: f32| -> [f32; L] {
             // SAFETY: an `AxisOrder` is a permutation of 0..3 (its two
             // implementations are below and private to this module), so
             // 3·i + k < 9 for i < 3.
-            unsafe {
-                (
-                    *v.get_unchecked(3 * i + kx) - ox,
-                    *v.get_unchecked(3 * i + ky) - oy,
-                    *v.get_unchecked(3 * i + kz) - oz,
-                )
-            }
+            std::array::from_fn(|j| unsafe { *v[j].get_unchecked(3 * i + k) } - ok)
         };
-        let (a, b, c) = (vert(0), vert(1), vert(2));
-        let ax = a.0 - self.sx * a.2;
-        let ay = a.1 - self.sy * a.2;
-        let bx = b.0 - self.sx * b.2;
-        let by = b.1 - self.sy * b.2;
-        let cx = c.0 - self.sx * c.2;
-        let cy = c.1 - self.sy * c.2;
-        let mut u = cx * by - cy * bx;
-        let mut vv = ax * cy - ay * cx;
-        let mut w = bx * ay - by * ax;
-        if u == 0.0 || vv == 0.0 || w == 0.0 {
-            // Fall back to double precision on an exact zero so that the edge
-            // functions' signs are exact (the paper's recommendation).
-            let (axd, ayd, bxd, byd, cxd, cyd) = (
-                ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,
-            );
-            u = (cxd * byd - cyd * bxd) as f32;
-            vv = (axd * cyd - ayd * cxd) as f32;
-            w = (bxd * ayd - byd * axd) as f32;
+        // Vertices permuted so the direction's dominant axis is z, then
+        // sheared along it onto the ray's xy plane.
+        let (az, bz, cz) = (coord(0, kz, oz), coord(1, kz, oz), coord(2, kz, oz));
+        let shear = |p: [f32; L], z: &[f32; L], s: f32| -> [f32; L] {
+            std::array::from_fn(|j| p[j] - s * z[j])
+        };
+        let ax = shear(coord(0, kx, ox), &az, self.sx);
+        let ay = shear(coord(0, ky, oy), &az, self.sy);
+        let bx = shear(coord(1, kx, ox), &bz, self.sx);
+        let by = shear(coord(1, ky, oy), &bz, self.sy);
+        let cx = shear(coord(2, kx, ox), &cz, self.sx);
+        let cy = shear(coord(2, ky, oy), &cz, self.sy);
+        let mut u: [f32; L] = std::array::from_fn(|j| cx[j] * by[j] - cy[j] * bx[j]);
+        let mut vv: [f32; L] = std::array::from_fn(|j| ax[j] * cy[j] - ay[j] * cx[j]);
+        let mut w: [f32; L] = std::array::from_fn(|j| bx[j] * ay[j] - by[j] * ax[j]);
+        let zero: [bool; L] =
+            std::array::from_fn(|j| (u[j] == 0.0) | (vv[j] == 0.0) | (w[j] == 0.0));
+        if zero.iter().fold(false, |z, &y| z | y) {
+            for j in 0..L {
+                if zero[j] {
+                    // Fall back to double precision on an exact zero so that
+                    // the edge functions' signs are exact (the paper's
+                    // recommendation).
+                    let (axd, ayd, bxd, byd, cxd, cyd) = (
+                        ax[j] as f64,
+                        ay[j] as f64,
+                        bx[j] as f64,
+                        by[j] as f64,
+                        cx[j] as f64,
+                        cy[j] as f64,
+                    );
+                    u[j] = (cxd * byd - cyd * bxd) as f32;
+                    vv[j] = (axd * cyd - ayd * cxd) as f32;
+                    w[j] = (bxd * ayd - byd * axd) as f32;
+                }
+            }
         }
-        if (u < 0.0 || vv < 0.0 || w < 0.0) && (u > 0.0 || vv > 0.0 || w > 0.0) {
-            return None;
+        let mut h = LaneHits {
+            hits: 0,
+            t: [0.0; L],
+            b1: [0.0; L],
+            b2: [0.0; L],
+        };
+        for j in 0..L {
+            let (u, vv, w) = (u[j], vv[j], w[j]);
+            let mixed = ((u < 0.0) | (vv < 0.0) | (w < 0.0)) & ((u > 0.0) | (vv > 0.0) | (w > 0.0));
+            let det = u + vv + w;
+            let tt = u * (self.sz * az[j]) + vv * (self.sz * bz[j]) + w * (self.sz * cz[j]);
+            let inv = 1.0 / det;
+            let t = tt * inv;
+            let hit = !mixed & (det != 0.0) & (t >= tmin) & (t <= tmax);
+            h.hits |= (hit as u32) << j;
+            (h.t[j], h.b1[j], h.b2[j]) = (t, vv * inv, w * inv);
         }
-        let det = u + vv + w;
-        if det == 0.0 {
-            return None;
-        }
-        let tt = u * (self.sz * a.2) + vv * (self.sz * b.2) + w * (self.sz * c.2);
-        let inv = 1.0 / det;
-        let t = tt * inv;
-        if !(t >= tmin && t <= tmax) {
-            return None;
-        }
-        Some((t, vv * inv, w * inv))
+        h
     }
+}
+
+/// What [`Prepared::intersect_lanes`] finds: bit `j` of `hits` is set when
+/// lane `j`'s triangle is hit, at `t[j]` with barycentrics `b1[j]`, `b2[j]`
+/// (the other lanes' values are meaningless).
+pub(crate) struct LaneHits<const L: usize> {
+    pub hits: u32,
+    pub t: [f32; L],
+    pub b1: [f32; L],
+    pub b2: [f32; L],
 }
 
 /// The permutation `(kx, ky, kz)` of the watertight test: z is the ray's
@@ -348,6 +377,64 @@ mod tests {
                 || r.intersect(&t1, 0.0, f32::INFINITY).is_some();
             assert!(h, "ray through the shared edge at {s} leaked");
         }
+    }
+
+    #[test]
+    fn four_lanes_answer_bit_for_bit_as_one() {
+        // Rays aimed at a point of an edge of one lane's triangle (so that
+        // lane's edge function is often exactly 0 in single precision and
+        // takes the double-precision fallback while the others do not), and
+        // small-integer triangles and rays (degenerate triangles, ties, hits
+        // on vertices).
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut int = |m: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % m) as i64 - (m / 2) as i64
+        };
+        let (mut hits, mut on_edge) = (0, 0);
+        for i in 0..40_000 {
+            let fine = i % 2 == 0;
+            let mut coord = || {
+                if fine {
+                    int(2001) as f32 / 997.0
+                } else {
+                    int(5) as f32
+                }
+            };
+            let tris: [[f32; 9]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| coord()));
+            let o = Vec3::new(coord(), coord(), coord()) * 2.0;
+            let d = if fine {
+                let t = &tris[int(4).unsigned_abs() as usize % 4];
+                let e = int(3).unsigned_abs() as usize;
+                let (p, q) = (3 * e, 3 * ((e + 1) % 3));
+                let s = (int(1001) + 500) as f32 / 1000.0;
+                let at = |k: usize| t[p + k] + s * (t[q + k] - t[p + k]);
+                Vec3::new(at(0), at(1), at(2)) - o
+            } else {
+                Vec3::new(coord(), coord(), coord())
+            };
+            let Ok(r) = Prepared::new(o, d) else { continue };
+            let (tmin, tmax) = (0.0, f32::INFINITY);
+            let h = r.intersect_lanes(tris.each_ref(), tmin, tmax, r.axis_order());
+            for (j, tri) in tris.iter().enumerate() {
+                let one = r.intersect(tri, tmin, tmax);
+                let lane = (h.hits >> j & 1 == 1).then_some((h.t[j], h.b1[j], h.b2[j]));
+                assert_eq!(
+                    one.map(|x| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()]),
+                    lane.map(|x| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()]),
+                    "lane {j} of {tris:?}, ray {o} {d}"
+                );
+                hits += one.is_some() as usize;
+                // A hit on an edge or vertex: an edge function was exactly 0.
+                on_edge += one.is_some_and(|x| x.1 == 0.0 || x.2 == 0.0) as usize;
+            }
+        }
+        assert!(
+            hits > 10_000 && on_edge > 1_000,
+            "{hits} hits, {on_edge} on edges"
+        );
     }
 
     #[test]

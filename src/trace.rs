@@ -206,6 +206,9 @@ struct Frame {
 /// Size of the ring of recently tested triangles (a power of two).
 pub(crate) const MAILBOX: usize = 8;
 
+/// Triangles a leaf tests together (see [`Prepared::intersect_lanes`]).
+const LANES: usize = 4;
+
 /// Slots of the mailbox for assets with large leaves (a power of two).
 const MAIL_SLOTS: usize = 64;
 
@@ -456,7 +459,8 @@ impl<'a> Tracer<'a> {
         L::test::<ANY>(self, list, s, best, mail)
     }
 
-    /// The triangle tests of one leaf's `list`, with the ray's axis order.
+    /// The triangle tests of one leaf's `list`, with the ray's axis order,
+    /// [`LANES`] at a time (a short last batch repeats its last triangle).
     #[inline(always)]
     fn leaf_loop<const ANY: bool>(
         &self,
@@ -466,20 +470,57 @@ impl<'a> Tracer<'a> {
         mail: &mut impl Mailbox,
         axes: impl AxisOrder,
     ) -> bool {
+        let mut batch = [0u32; LANES];
+        let mut k = 0;
         for &prim in list {
             if mail.seen(prim) {
                 continue;
             }
-            let tmax = best.map_or(s.tmax, |b| b.0);
-            let tri = &self.view.triangles[prim as usize];
-            if let Some((t, u, w)) = s.pr.intersect_with(tri, s.tmin, tmax, axes) {
-                if ANY {
-                    *best = Some((t, prim, u, w));
+            batch[k] = prim;
+            k += 1;
+            if k == LANES {
+                if self.test_batch::<ANY>(&batch, s, best, axes) {
                     return true;
                 }
-                if best.is_none_or(|b| t < b.0 || (t == b.0 && prim < b.1)) {
-                    *best = Some((t, prim, u, w));
-                }
+                k = 0;
+            }
+        }
+        if k == 0 {
+            return false;
+        }
+        let last = batch[k - 1];
+        batch[k..].fill(last);
+        self.test_batch::<ANY>(&batch, s, best, axes)
+    }
+
+    /// Tests `batch`'s triangles together, keeping the closest hit (ties:
+    /// lowest index); all are tested against the `tmax` of the batch's
+    /// start, which picks the same hit as testing them one by one.
+    #[inline(always)]
+    fn test_batch<const ANY: bool>(
+        &self,
+        batch: &[u32; LANES],
+        s: &Setup,
+        best: &mut Best,
+        axes: impl AxisOrder,
+    ) -> bool {
+        let tmax = best.map_or(s.tmax, |b| b.0);
+        // Element by element: the batch was just written one element at a
+        // time, and a wide load of it would wait for those stores.
+        let tris: [&[f32; 9]; LANES] =
+            std::array::from_fn(|j| &self.view.triangles[batch[j] as usize]);
+        let h = s.pr.intersect_lanes(tris, s.tmin, tmax, axes);
+        let mut hits = h.hits;
+        while hits != 0 {
+            let j = hits.trailing_zeros() as usize;
+            hits &= hits - 1;
+            let (t, prim) = (h.t[j], batch[j]);
+            if ANY {
+                *best = Some((t, prim, h.b1[j], h.b2[j]));
+                return true;
+            }
+            if best.is_none_or(|b| t < b.0 || (t == b.0 && prim < b.1)) {
+                *best = Some((t, prim, h.b1[j], h.b2[j]));
             }
         }
         false
