@@ -3,6 +3,8 @@
 
 use glam::{DVec3, Vec3};
 
+use crate::lanes::F4;
+
 /// A ray prepared for the watertight triangle test (Woop, Benthin, Wald 2013).
 ///
 /// The direction is scaled by a power of two so that its largest component lies
@@ -94,8 +96,8 @@ impl Prepared {
     /// triangles are never both missed.
     #[inline(always)]
     pub fn intersect(&self, v: &[f32; 9], tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
-        let h = self.intersect_lanes([v], tmin, tmax, self.axis_order());
-        (h.hits != 0).then_some((h.t[0], h.b1[0], h.b2[0]))
+        let h = self.intersect4([v; 4], tmin, tmax, self.axis_order());
+        (h.hits & 1 != 0).then_some((h.t[0], h.b1[0], h.b2[0]))
     }
 
     /// The ray's axis order, read at run time.
@@ -103,98 +105,81 @@ impl Prepared {
         RuntimeAxes(self.kx, self.ky, self.kz)
     }
 
-    /// [`Self::intersect`] for `L` triangles at once, one per lane, with the
-    /// axis order given by `axes`: this ray's (from [`Self::axis_order`] or
-    /// [`with_axes`]), so the vertex offsets can be constants. Each lane
-    /// does the single test's operations in the same order, so its answer
-    /// is bit for bit the single test's; but every lane is computed to the
-    /// end and the decisions are combined without branches, so a leaf's
-    /// misses cost no mispredicted jumps and the lanes share vector
-    /// instructions.
+    /// [`Self::intersect`] for four triangles at once, one per lane, with
+    /// the axis order given by `axes`: this ray's (from
+    /// [`Self::axis_order`] or [`with_axes`]), so the vertex offsets can be
+    /// constants. Every lane is computed to the end and the decisions are
+    /// combined without branches, so a leaf's misses cost no mispredicted
+    /// jumps, and the lanes share vector instructions.
     #[inline(always)]
-    pub(crate) fn intersect_lanes<const L: usize>(
+    pub(crate) fn intersect4(
         &self,
-        v: [&[f32; 9]; L],
+        v: [&[f32; 9]; 4],
         tmin: f32,
         tmax: f32,
         axes: impl AxisOrder,
-    ) -> LaneHits<L> {
+    ) -> LaneHits {
         let (kx, ky, kz) = axes.get();
         let o = self.origin;
-        let (ox, oy, oz) = (o[kx], o[ky], o[kz]);
         // Coordinate k of vertex i of every lane, relative to the origin.
-        let coord = |i: usize, k: usize, ok: f32| -> [f32; L] {
+        let coord = |i: usize, k: usize| {
             // SAFETY: an `AxisOrder` is a permutation of 0..3 (its two
             // implementations are below and private to this module), so
             // 3·i + k < 9 for i < 3.
-            std::array::from_fn(|j| unsafe { *v[j].get_unchecked(3 * i + k) } - ok)
+            F4::new(v.map(|t| unsafe { *t.get_unchecked(3 * i + k) })) - o[k]
         };
         // Vertices permuted so the direction's dominant axis is z, then
         // sheared along it onto the ray's xy plane.
-        let (az, bz, cz) = (coord(0, kz, oz), coord(1, kz, oz), coord(2, kz, oz));
-        let shear = |p: [f32; L], z: &[f32; L], s: f32| -> [f32; L] {
-            std::array::from_fn(|j| p[j] - s * z[j])
-        };
-        let ax = shear(coord(0, kx, ox), &az, self.sx);
-        let ay = shear(coord(0, ky, oy), &az, self.sy);
-        let bx = shear(coord(1, kx, ox), &bz, self.sx);
-        let by = shear(coord(1, ky, oy), &bz, self.sy);
-        let cx = shear(coord(2, kx, ox), &cz, self.sx);
-        let cy = shear(coord(2, ky, oy), &cz, self.sy);
-        let mut u: [f32; L] = std::array::from_fn(|j| cx[j] * by[j] - cy[j] * bx[j]);
-        let mut vv: [f32; L] = std::array::from_fn(|j| ax[j] * cy[j] - ay[j] * cx[j]);
-        let mut w: [f32; L] = std::array::from_fn(|j| bx[j] * ay[j] - by[j] * ax[j]);
-        let zero: [bool; L] =
-            std::array::from_fn(|j| (u[j] == 0.0) | (vv[j] == 0.0) | (w[j] == 0.0));
-        if zero.iter().fold(false, |z, &y| z | y) {
-            for j in 0..L {
-                if zero[j] {
-                    // Fall back to double precision on an exact zero so that
-                    // the edge functions' signs are exact (the paper's
-                    // recommendation).
-                    let (axd, ayd, bxd, byd, cxd, cyd) = (
-                        ax[j] as f64,
-                        ay[j] as f64,
-                        bx[j] as f64,
-                        by[j] as f64,
-                        cx[j] as f64,
-                        cy[j] as f64,
-                    );
-                    u[j] = (cxd * byd - cyd * bxd) as f32;
-                    vv[j] = (axd * cyd - ayd * cxd) as f32;
-                    w[j] = (bxd * ayd - byd * axd) as f32;
-                }
+        let (az, bz, cz) = (coord(0, kz), coord(1, kz), coord(2, kz));
+        let ax = coord(0, kx) - self.sx * az;
+        let ay = coord(0, ky) - self.sy * az;
+        let bx = coord(1, kx) - self.sx * bz;
+        let by = coord(1, ky) - self.sy * bz;
+        let cx = coord(2, kx) - self.sx * cz;
+        let cy = coord(2, ky) - self.sy * cz;
+        let mut u = cx * by - cy * bx;
+        let mut vv = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        let zero = F4::splat(0.0);
+        let on_edge = (u.eq(zero) | vv.eq(zero) | w.eq(zero)).bits();
+        if on_edge != 0 {
+            // Fall back to double precision on an exact zero so that the edge
+            // functions' signs are exact (the paper's recommendation).
+            let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(F4::to_array);
+            let [mut uu, mut vvv, mut ww] = [u, vv, w].map(F4::to_array);
+            for j in (0..4).filter(|j| on_edge >> j & 1 == 1) {
+                let d = |x: [f32; 4]| x[j] as f64;
+                let (axd, ayd, bxd, byd, cxd, cyd) = (d(ax), d(ay), d(bx), d(by), d(cx), d(cy));
+                uu[j] = (cxd * byd - cyd * bxd) as f32;
+                vvv[j] = (axd * cyd - ayd * cxd) as f32;
+                ww[j] = (bxd * ayd - byd * axd) as f32;
             }
+            (u, vv, w) = (F4::new(uu), F4::new(vvv), F4::new(ww));
         }
-        let mut h = LaneHits {
-            hits: 0,
-            t: [0.0; L],
-            b1: [0.0; L],
-            b2: [0.0; L],
-        };
-        for j in 0..L {
-            let (u, vv, w) = (u[j], vv[j], w[j]);
-            let mixed = ((u < 0.0) | (vv < 0.0) | (w < 0.0)) & ((u > 0.0) | (vv > 0.0) | (w > 0.0));
-            let det = u + vv + w;
-            let tt = u * (self.sz * az[j]) + vv * (self.sz * bz[j]) + w * (self.sz * cz[j]);
-            let inv = 1.0 / det;
-            let t = tt * inv;
-            let hit = !mixed & (det != 0.0) & (t >= tmin) & (t <= tmax);
-            h.hits |= (hit as u32) << j;
-            (h.t[j], h.b1[j], h.b2[j]) = (t, vv * inv, w * inv);
+        let mixed =
+            (u.lt(zero) | vv.lt(zero) | w.lt(zero)) & (u.gt(zero) | vv.gt(zero) | w.gt(zero));
+        let det = u + vv + w;
+        let tt = u * (self.sz * az) + vv * (self.sz * bz) + w * (self.sz * cz);
+        let inv = 1.0 / det;
+        let t = tt * inv;
+        let hit = (det.ne(zero) & t.ge(F4::splat(tmin)) & t.le(F4::splat(tmax))).and_not(mixed);
+        LaneHits {
+            hits: hit.bits(),
+            t: t.to_array(),
+            b1: (vv * inv).to_array(),
+            b2: (w * inv).to_array(),
         }
-        h
     }
 }
 
-/// What [`Prepared::intersect_lanes`] finds: bit `j` of `hits` is set when
-/// lane `j`'s triangle is hit, at `t[j]` with barycentrics `b1[j]`, `b2[j]`
-/// (the other lanes' values are meaningless).
-pub(crate) struct LaneHits<const L: usize> {
+/// What [`Prepared::intersect4`] finds: bit `j` of `hits` is set when lane
+/// `j`'s triangle is hit, at `t[j]` with barycentrics `b1[j]`, `b2[j]` (the
+/// other lanes' values are meaningless).
+pub(crate) struct LaneHits {
     pub hits: u32,
-    pub t: [f32; L],
-    pub b1: [f32; L],
-    pub b2: [f32; L],
+    pub t: [f32; 4],
+    pub b1: [f32; 4],
+    pub b2: [f32; 4],
 }
 
 /// The permutation `(kx, ky, kz)` of the watertight test: z is the ray's
@@ -417,7 +402,7 @@ mod tests {
             };
             let Ok(r) = Prepared::new(o, d) else { continue };
             let (tmin, tmax) = (0.0, f32::INFINITY);
-            let h = r.intersect_lanes(tris.each_ref(), tmin, tmax, r.axis_order());
+            let h = r.intersect4(tris.each_ref(), tmin, tmax, r.axis_order());
             for (j, tri) in tris.iter().enumerate() {
                 let one = r.intersect(tri, tmin, tmax);
                 let lane = (h.hits >> j & 1 == 1).then_some((h.t[j], h.b1[j], h.b2[j]));

@@ -206,7 +206,7 @@ struct Frame {
 /// Size of the ring of recently tested triangles (a power of two).
 pub(crate) const MAILBOX: usize = 8;
 
-/// Triangles a leaf tests together (see [`Prepared::intersect_lanes`]).
+/// Triangles a leaf tests together (see [`Prepared::intersect4`]).
 const LANES: usize = 4;
 
 /// Slots of the mailbox for assets with large leaves (a power of two).
@@ -419,17 +419,13 @@ impl<'a> Tracer<'a> {
     }
 
     fn brute<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
-        let mut best: Option<(f32, u32, f32, f32)> = None;
-        let mut tmax = s.tmax;
-        for (i, tri) in self.view.triangles.iter().enumerate() {
-            if let Some((t, u, v)) = s.pr.intersect(tri, s.tmin, tmax) {
-                if ANY {
-                    return Some((t, i as u32, u, v));
-                }
-                if best.is_none_or(|b| t < b.0) {
-                    best = Some((t, i as u32, u, v));
-                    tmax = t;
-                }
+        let mut best = None;
+        let last = self.view.triangles.len() as u32;
+        for first in (0..last).step_by(LANES) {
+            // A short last batch repeats the last triangle.
+            let batch = std::array::from_fn(|j| (first + j as u32).min(last - 1));
+            if self.test_batch::<ANY>(&batch, s, &mut best, s.pr.axis_order()) {
+                break;
             }
         }
         best
@@ -509,7 +505,7 @@ impl<'a> Tracer<'a> {
         // time, and a wide load of it would wait for those stores.
         let tris: [&[f32; 9]; LANES] =
             std::array::from_fn(|j| &self.view.triangles[batch[j] as usize]);
-        let h = s.pr.intersect_lanes(tris, s.tmin, tmax, axes);
+        let h = s.pr.intersect4(tris, s.tmin, tmax, axes);
         let mut hits = h.hits;
         while hits != 0 {
             let j = hits.trailing_zeros() as usize;

@@ -1,0 +1,240 @@
+//! Four `f32` lanes, so that a leaf's triangles are tested together: SSE
+//! on x86-64 (every x86-64 CPU has it), an array elsewhere. Every operation
+//! is the IEEE operation of each lane, so a lane computes bit for bit what
+//! the same expression computes on scalars.
+
+use std::ops::{Add, Div, Mul, Sub};
+
+#[cfg(target_arch = "x86_64")]
+mod imp {
+    use std::arch::x86_64::*;
+
+    /// Calls SSE intrinsics: SSE is part of every x86-64 CPU, the one
+    /// requirement that makes them unsafe.
+    macro_rules! sse {
+        ($e:expr) => {
+            // SAFETY: see above.
+            unsafe { $e }
+        };
+    }
+
+    #[derive(Clone, Copy)]
+    pub struct F4(pub(super) __m128);
+
+    /// A lane mask: all bits of a lane set or clear.
+    #[derive(Clone, Copy)]
+    pub struct M4(pub(super) __m128);
+
+    impl F4 {
+        #[inline(always)]
+        pub fn new(a: [f32; 4]) -> F4 {
+            // Lane by lane (`insertps`): the values usually come straight from
+            // scattered loads, and a wide load of them from the stack would
+            // wait for the narrow stores.
+            F4(sse!(_mm_set_ps(a[3], a[2], a[1], a[0])))
+        }
+
+        #[inline(always)]
+        pub fn splat(x: f32) -> F4 {
+            F4(sse!(_mm_set1_ps(x)))
+        }
+
+        #[inline(always)]
+        pub fn to_array(self) -> [f32; 4] {
+            // SAFETY: `__m128` is 16 bytes holding four `f32`s, lane 0 first.
+            unsafe { std::mem::transmute::<__m128, [f32; 4]>(self.0) }
+        }
+
+        #[inline(always)]
+        pub fn lt(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmplt_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn gt(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmpgt_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn le(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmple_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn ge(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmpge_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn eq(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmpeq_ps(self.0, o.0)))
+        }
+
+        /// `!=` as on scalars: true where either is NaN.
+        #[inline(always)]
+        pub fn ne(self, o: F4) -> M4 {
+            M4(sse!(_mm_cmpneq_ps(self.0, o.0)))
+        }
+    }
+
+    impl M4 {
+        /// Lane `j` set is bit `j`.
+        #[inline(always)]
+        pub fn bits(self) -> u32 {
+            sse!(_mm_movemask_ps(self.0)) as u32
+        }
+
+        /// `self & !o`.
+        #[inline(always)]
+        pub fn and_not(self, o: M4) -> M4 {
+            M4(sse!(_mm_andnot_ps(o.0, self.0)))
+        }
+    }
+
+    macro_rules! op {
+        ($ty:ident, $tr:ident, $f:ident, $intr:ident) => {
+            impl std::ops::$tr for $ty {
+                type Output = $ty;
+                #[inline(always)]
+                fn $f(self, o: $ty) -> $ty {
+                    $ty(sse!($intr(self.0, o.0)))
+                }
+            }
+        };
+    }
+    op!(F4, Add, add, _mm_add_ps);
+    op!(F4, Sub, sub, _mm_sub_ps);
+    op!(F4, Mul, mul, _mm_mul_ps);
+    op!(F4, Div, div, _mm_div_ps);
+    op!(M4, BitAnd, bitand, _mm_and_ps);
+    op!(M4, BitOr, bitor, _mm_or_ps);
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+mod imp {
+    #[derive(Clone, Copy)]
+    pub struct F4(pub(super) [f32; 4]);
+
+    /// A lane mask.
+    #[derive(Clone, Copy)]
+    pub struct M4(pub(super) [bool; 4]);
+
+    macro_rules! cmp {
+        ($($f:ident $op:tt),*) => {$(
+            #[inline(always)]
+            pub fn $f(self, o: F4) -> M4 {
+                M4(std::array::from_fn(|j| self.0[j] $op o.0[j]))
+            }
+        )*};
+    }
+
+    impl F4 {
+        #[inline(always)]
+        pub fn new(a: [f32; 4]) -> F4 {
+            F4(a)
+        }
+
+        #[inline(always)]
+        pub fn splat(x: f32) -> F4 {
+            F4([x; 4])
+        }
+
+        #[inline(always)]
+        pub fn to_array(self) -> [f32; 4] {
+            self.0
+        }
+
+        cmp!(lt <, gt >, le <=, ge >=, eq ==, ne !=);
+    }
+
+    impl M4 {
+        /// Lane `j` set is bit `j`.
+        #[inline(always)]
+        pub fn bits(self) -> u32 {
+            (0..4).map(|j| (self.0[j] as u32) << j).sum()
+        }
+
+        /// `self & !o`.
+        #[inline(always)]
+        pub fn and_not(self, o: M4) -> M4 {
+            M4(std::array::from_fn(|j| self.0[j] & !o.0[j]))
+        }
+    }
+
+    macro_rules! op {
+        ($ty:ident, $tr:ident, $f:ident, $op:tt) => {
+            impl std::ops::$tr for $ty {
+                type Output = $ty;
+                #[inline(always)]
+                fn $f(self, o: $ty) -> $ty {
+                    $ty(std::array::from_fn(|j| self.0[j] $op o.0[j]))
+                }
+            }
+        };
+    }
+    op!(F4, Add, add, +);
+    op!(F4, Sub, sub, -);
+    op!(F4, Mul, mul, *);
+    op!(F4, Div, div, /);
+    op!(M4, BitAnd, bitand, &);
+    op!(M4, BitOr, bitor, |);
+}
+
+pub use imp::{F4, M4};
+
+/// Lets `F4 op f32` read as it does on scalars.
+macro_rules! scalar_op {
+    ($tr:ident, $f:ident) => {
+        impl $tr<f32> for F4 {
+            type Output = F4;
+            #[inline(always)]
+            fn $f(self, o: f32) -> F4 {
+                self.$f(F4::splat(o))
+            }
+        }
+        impl $tr<F4> for f32 {
+            type Output = F4;
+            #[inline(always)]
+            fn $f(self, o: F4) -> F4 {
+                F4::splat(self).$f(o)
+            }
+        }
+    };
+}
+scalar_op!(Add, add);
+scalar_op!(Sub, sub);
+scalar_op!(Mul, mul);
+scalar_op!(Div, div);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_are_scalar_operations() {
+        let a = [1.5f32, -0.0, f32::NAN, 3.0e-39];
+        let b = [0.1f32, 0.0, 1.0, -7.25];
+        let (fa, fb) = (F4::new(a), F4::new(b));
+        let bits = |x: [f32; 4]| x.map(f32::to_bits);
+        for (got, want) in [
+            ((fa + fb).to_array(), std::array::from_fn(|j| a[j] + b[j])),
+            ((fa - fb).to_array(), std::array::from_fn(|j| a[j] - b[j])),
+            ((fa * fb).to_array(), std::array::from_fn(|j| a[j] * b[j])),
+            ((fa / fb).to_array(), std::array::from_fn(|j| a[j] / b[j])),
+        ] {
+            assert_eq!(bits(got), bits(want));
+        }
+        let mask =
+            |f: fn(f32, f32) -> bool| (0..4).map(|j| (f(a[j], b[j]) as u32) << j).sum::<u32>();
+        assert_eq!(fa.lt(fb).bits(), mask(|x, y| x < y));
+        assert_eq!(fa.gt(fb).bits(), mask(|x, y| x > y));
+        assert_eq!(fa.le(fb).bits(), mask(|x, y| x <= y));
+        assert_eq!(fa.ge(fb).bits(), mask(|x, y| x >= y));
+        assert_eq!(fa.eq(fb).bits(), mask(|x, y| x == y));
+        assert_eq!(fa.ne(fb).bits(), mask(|x, y| x != y));
+        assert_eq!(
+            fa.ne(fb).and_not(fa.lt(fb)).bits(),
+            mask(|x, y| x != y && !(x < y))
+        );
+    }
+}
