@@ -18,6 +18,15 @@ mod imp {
         };
     }
 
+    macro_rules! cmp {
+        ($($f:ident $intr:ident),*) => {$(
+            #[inline(always)]
+            pub fn $f(self, o: F4) -> M4 {
+                M4(sse!($intr(self.0, o.0)))
+            }
+        )*};
+    }
+
     #[derive(Clone, Copy)]
     pub struct F4(pub(super) __m128);
 
@@ -45,36 +54,10 @@ mod imp {
             unsafe { std::mem::transmute::<__m128, [f32; 4]>(self.0) }
         }
 
-        #[inline(always)]
-        pub fn lt(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmplt_ps(self.0, o.0)))
-        }
-
-        #[inline(always)]
-        pub fn gt(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmpgt_ps(self.0, o.0)))
-        }
-
-        #[inline(always)]
-        pub fn le(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmple_ps(self.0, o.0)))
-        }
-
-        #[inline(always)]
-        pub fn ge(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmpge_ps(self.0, o.0)))
-        }
-
-        #[inline(always)]
-        pub fn eq(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmpeq_ps(self.0, o.0)))
-        }
-
-        /// `!=` as on scalars: true where either is NaN.
-        #[inline(always)]
-        pub fn ne(self, o: F4) -> M4 {
-            M4(sse!(_mm_cmpneq_ps(self.0, o.0)))
-        }
+        // As on scalars: the ordered compares are false where either lane
+        // is NaN, and `ne` (unordered) is true there.
+        cmp!(lt _mm_cmplt_ps, gt _mm_cmpgt_ps, le _mm_cmple_ps, ge _mm_cmpge_ps,
+            eq _mm_cmpeq_ps, ne _mm_cmpneq_ps);
     }
 
     impl M4 {
