@@ -3,7 +3,7 @@
 
 use glam::{DVec3, Vec3};
 
-use crate::lanes::F4;
+use crate::lanes::{F4, LANES};
 
 /// A ray prepared for the watertight triangle test (Woop, Benthin, Wald 2013).
 ///
@@ -96,7 +96,7 @@ impl Prepared {
     /// triangles are never both missed.
     #[inline(always)]
     pub fn intersect(&self, v: &[f32; 9], tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
-        let h = self.intersect4([v; 4], tmin, tmax, self.axis_order());
+        let h = self.intersect4([v; LANES], tmin, tmax, self.axis_order());
         (h.hits & 1 != 0).then_some((h.t[0], h.b1[0], h.b2[0]))
     }
 
@@ -108,18 +108,20 @@ impl Prepared {
     /// [`Self::intersect`] for four triangles at once, one per lane, with
     /// the axis order given by `axes`: this ray's (from
     /// [`Self::axis_order`] or [`with_axes`]), so the vertex offsets can be
-    /// constants. Every lane is computed to the end and the decisions are
-    /// combined without branches, so a leaf's misses cost no mispredicted
-    /// jumps, and the lanes share vector instructions.
+    /// constants. Every lane is computed to the end and the lanes' decisions
+    /// are combined into one mask (only an exact zero edge function, rare,
+    /// branches to its double-precision fallback), so a leaf's misses cost
+    /// no mispredicted jumps, and the lanes share vector instructions.
     #[inline(always)]
     pub(crate) fn intersect4(
         &self,
-        v: [&[f32; 9]; 4],
+        v: [&[f32; 9]; LANES],
         tmin: f32,
         tmax: f32,
         axes: impl AxisOrder,
     ) -> LaneHits {
         let (kx, ky, kz) = axes.get();
+        debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
         let o = self.origin;
         // Coordinate k of vertex i of every lane, relative to the origin.
         let coord = |i: usize, k: usize| {
@@ -177,9 +179,9 @@ impl Prepared {
 /// other lanes' values are meaningless).
 pub(crate) struct LaneHits {
     pub hits: u32,
-    pub t: [f32; 4],
-    pub b1: [f32; 4],
-    pub b2: [f32; 4],
+    pub t: [f32; LANES],
+    pub b1: [f32; LANES],
+    pub b2: [f32; LANES],
 }
 
 /// The permutation `(kx, ky, kz)` of the watertight test: z is the ray's
@@ -212,6 +214,7 @@ impl<const X: usize, const Y: usize, const Z: usize> private::Sealed for Axes<X,
 impl<const X: usize, const Y: usize, const Z: usize> AxisOrder for Axes<X, Y, Z> {
     #[inline(always)]
     fn get(self) -> (usize, usize, usize) {
+        const { assert!(X < 3 && Y < 3 && Z < 3) };
         (X, Y, Z)
     }
 }
@@ -364,62 +367,117 @@ mod tests {
         }
     }
 
+    /// The watertight test as plain scalar code, one triangle, returning
+    /// early: the reference the lanes are checked against.
+    fn scalar_reference(
+        r: &Prepared,
+        v: &[f32; 9],
+        tmin: f32,
+        tmax: f32,
+    ) -> Option<(f32, f32, f32)> {
+        let (kx, ky, kz) = (r.kx, r.ky, r.kz);
+        let o = r.origin;
+        let vert = |i: usize| {
+            (
+                v[3 * i + kx] - o[kx],
+                v[3 * i + ky] - o[ky],
+                v[3 * i + kz] - o[kz],
+            )
+        };
+        let (a, b, c) = (vert(0), vert(1), vert(2));
+        let (ax, ay) = (a.0 - r.sx * a.2, a.1 - r.sy * a.2);
+        let (bx, by) = (b.0 - r.sx * b.2, b.1 - r.sy * b.2);
+        let (cx, cy) = (c.0 - r.sx * c.2, c.1 - r.sy * c.2);
+        let mut u = cx * by - cy * bx;
+        let mut vv = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        if u == 0.0 || vv == 0.0 || w == 0.0 {
+            let d = |x: f32| x as f64;
+            u = (d(cx) * d(by) - d(cy) * d(bx)) as f32;
+            vv = (d(ax) * d(cy) - d(ay) * d(cx)) as f32;
+            w = (d(bx) * d(ay) - d(by) * d(ax)) as f32;
+        }
+        if (u < 0.0 || vv < 0.0 || w < 0.0) && (u > 0.0 || vv > 0.0 || w > 0.0) {
+            return None;
+        }
+        let det = u + vv + w;
+        if det == 0.0 {
+            return None;
+        }
+        let t = (u * (r.sz * a.2) + vv * (r.sz * b.2) + w * (r.sz * c.2)) * (1.0 / det);
+        if !(t >= tmin && t <= tmax) {
+            return None;
+        }
+        Some((t, vv * (1.0 / det), w * (1.0 / det)))
+    }
+
     #[test]
-    fn four_lanes_answer_bit_for_bit_as_one() {
+    fn four_lanes_answer_bit_for_bit_as_scalar_code() {
         // Rays aimed at a point of an edge of one lane's triangle (so that
         // lane's edge function is often exactly 0 in single precision and
         // takes the double-precision fallback while the others do not), and
         // small-integer triangles and rays (degenerate triangles, ties, hits
-        // on vertices).
+        // on vertices); intervals open, closed at a hit, or cut short.
         let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut int = |m: u64| {
+        let mut below = |m: u64| {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
-            (state % m) as i64 - (m / 2) as i64
+            state % m
         };
-        let (mut hits, mut on_edge) = (0, 0);
+        let (mut hits, mut on_edge, mut lanes_aimed) = (0, 0, [0; LANES]);
         for i in 0..40_000 {
             let fine = i % 2 == 0;
             let mut coord = || {
                 if fine {
-                    int(2001) as f32 / 997.0
+                    (below(2001) as f32 - 1000.0) / 997.0
                 } else {
-                    int(5) as f32
+                    below(5) as f32 - 2.0
                 }
             };
-            let tris: [[f32; 9]; 4] = std::array::from_fn(|_| std::array::from_fn(|_| coord()));
+            let tris: [[f32; 9]; LANES] = std::array::from_fn(|_| std::array::from_fn(|_| coord()));
             let o = Vec3::new(coord(), coord(), coord()) * 2.0;
             let d = if fine {
-                let t = &tris[int(4).unsigned_abs() as usize % 4];
-                let e = int(3).unsigned_abs() as usize;
+                let lane = below(LANES as u64) as usize;
+                lanes_aimed[lane] += 1;
+                let t = &tris[lane];
+                let e = below(3) as usize;
                 let (p, q) = (3 * e, 3 * ((e + 1) % 3));
-                let s = (int(1001) + 500) as f32 / 1000.0;
+                let s = below(1001) as f32 / 1000.0;
                 let at = |k: usize| t[p + k] + s * (t[q + k] - t[p + k]);
                 Vec3::new(at(0), at(1), at(2)) - o
             } else {
                 Vec3::new(coord(), coord(), coord())
             };
             let Ok(r) = Prepared::new(o, d) else { continue };
-            let (tmin, tmax) = (0.0, f32::INFINITY);
+            let first = scalar_reference(&r, &tris[0], 0.0, f32::INFINITY).map_or(1.0, |h| h.0);
+            let (tmin, tmax) = match below(4) {
+                0 => (0.0, f32::INFINITY),
+                1 => (first, first),
+                2 => (0.0, first * 0.75),
+                _ => (first * 1.25, 1e3),
+            };
             let h = r.intersect4(tris.each_ref(), tmin, tmax, r.axis_order());
             for (j, tri) in tris.iter().enumerate() {
-                let one = r.intersect(tri, tmin, tmax);
+                let one = scalar_reference(&r, tri, tmin, tmax);
                 let lane = (h.hits >> j & 1 == 1).then_some((h.t[j], h.b1[j], h.b2[j]));
+                let bits = |x: (f32, f32, f32)| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()];
                 assert_eq!(
-                    one.map(|x| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()]),
-                    lane.map(|x| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()]),
-                    "lane {j} of {tris:?}, ray {o} {d}"
+                    one.map(bits),
+                    lane.map(bits),
+                    "lane {j} of {tris:?}, ray {o} {d} [{tmin}, {tmax}]"
                 );
+                assert_eq!(r.intersect(tri, tmin, tmax).map(bits), one.map(bits));
                 hits += one.is_some() as usize;
-                // A hit on an edge or vertex: an edge function was exactly 0.
+                // A hit with b1 or b2 = 0: an edge function was exactly 0.
                 on_edge += one.is_some_and(|x| x.1 == 0.0 || x.2 == 0.0) as usize;
             }
         }
         assert!(
-            hits > 10_000 && on_edge > 1_000,
+            hits > 5_000 && on_edge > 500,
             "{hits} hits, {on_edge} on edges"
         );
+        assert!(lanes_aimed.iter().all(|&n| n > 4_000), "{lanes_aimed:?}");
     }
 
     #[test]

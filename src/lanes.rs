@@ -5,6 +5,9 @@
 
 use std::ops::{Add, Div, Mul, Sub};
 
+/// The lanes of [`F4`].
+pub const LANES: usize = 4;
+
 #[cfg(target_arch = "x86_64")]
 mod imp {
     use std::arch::x86_64::*;
@@ -163,7 +166,7 @@ mod imp {
     op!(M4, BitOr, bitor, |);
 }
 
-pub use imp::{F4, M4};
+pub use imp::F4;
 
 /// Lets `F4 op f32` read as it does on scalars.
 macro_rules! scalar_op {
@@ -195,29 +198,38 @@ mod tests {
 
     #[test]
     fn lanes_are_scalar_operations() {
-        let a = [1.5f32, -0.0, f32::NAN, 3.0e-39];
-        let b = [0.1f32, 0.0, 1.0, -7.25];
-        let (fa, fb) = (F4::new(a), F4::new(b));
+        let x = [1.5f32, -0.0, f32::NAN, 3.0e-39, 0.1, -7.25, f32::INFINITY];
+        let y = [0.1f32, 0.0, 1.0, -7.25, 0.1, 1.5, f32::NAN];
         let bits = |x: [f32; 4]| x.map(f32::to_bits);
-        for (got, want) in [
-            ((fa + fb).to_array(), std::array::from_fn(|j| a[j] + b[j])),
-            ((fa - fb).to_array(), std::array::from_fn(|j| a[j] - b[j])),
-            ((fa * fb).to_array(), std::array::from_fn(|j| a[j] * b[j])),
-            ((fa / fb).to_array(), std::array::from_fn(|j| a[j] / b[j])),
-        ] {
-            assert_eq!(bits(got), bits(want));
+        // Every window of four, so that each pair of values meets in each lane.
+        for (i, k) in (0..x.len()).flat_map(|i| (0..y.len()).map(move |k| (i, k))) {
+            let a: [f32; 4] = std::array::from_fn(|j| x[(i + j) % x.len()]);
+            let b: [f32; 4] = std::array::from_fn(|j| y[(k + 3 * j) % y.len()]);
+            let (fa, fb) = (F4::new(a), F4::new(b));
+            for (got, want) in [
+                ((fa + fb).to_array(), std::array::from_fn(|j| a[j] + b[j])),
+                ((fa - fb).to_array(), std::array::from_fn(|j| a[j] - b[j])),
+                ((fa * fb).to_array(), std::array::from_fn(|j| a[j] * b[j])),
+                ((fa / fb).to_array(), std::array::from_fn(|j| a[j] / b[j])),
+                ((fa * 2.5).to_array(), std::array::from_fn(|j| a[j] * 2.5)),
+                ((2.5 - fa).to_array(), std::array::from_fn(|j| 2.5 - a[j])),
+            ] {
+                assert_eq!(bits(got), bits(want), "{a:?} {b:?}");
+            }
+            let mask =
+                |f: fn(f32, f32) -> bool| (0..4).map(|j| (f(a[j], b[j]) as u32) << j).sum::<u32>();
+            assert_eq!(fa.lt(fb).bits(), mask(|x, y| x < y));
+            assert_eq!(fa.gt(fb).bits(), mask(|x, y| x > y));
+            assert_eq!(fa.le(fb).bits(), mask(|x, y| x <= y));
+            assert_eq!(fa.ge(fb).bits(), mask(|x, y| x >= y));
+            assert_eq!(fa.eq(fb).bits(), mask(|x, y| x == y));
+            assert_eq!(fa.ne(fb).bits(), mask(|x, y| x != y));
+            assert_eq!((fa.lt(fb) | fa.eq(fb)).bits(), mask(|x, y| x <= y));
+            assert_eq!((fa.le(fb) & fa.ge(fb)).bits(), mask(|x, y| x == y));
+            assert_eq!(
+                fa.ne(fb).and_not(fa.lt(fb)).bits(),
+                mask(|x, y| x != y && !(x < y))
+            );
         }
-        let mask =
-            |f: fn(f32, f32) -> bool| (0..4).map(|j| (f(a[j], b[j]) as u32) << j).sum::<u32>();
-        assert_eq!(fa.lt(fb).bits(), mask(|x, y| x < y));
-        assert_eq!(fa.gt(fb).bits(), mask(|x, y| x > y));
-        assert_eq!(fa.le(fb).bits(), mask(|x, y| x <= y));
-        assert_eq!(fa.ge(fb).bits(), mask(|x, y| x >= y));
-        assert_eq!(fa.eq(fb).bits(), mask(|x, y| x == y));
-        assert_eq!(fa.ne(fb).bits(), mask(|x, y| x != y));
-        assert_eq!(
-            fa.ne(fb).and_not(fa.lt(fb)).bits(),
-            mask(|x, y| x != y && !(x < y))
-        );
     }
 }

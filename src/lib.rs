@@ -14,7 +14,7 @@ pub mod format;
 pub mod geom;
 pub mod gpu;
 pub mod image_error;
-pub mod lanes;
+mod lanes;
 pub mod linespace;
 pub mod mesh;
 pub mod ntree;

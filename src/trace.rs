@@ -24,6 +24,7 @@ use glam::Vec3;
 
 use crate::format::{AssetView, MAX_DEPTH};
 use crate::geom::{with_axes, AxisOrder, Prepared, RayError};
+use crate::lanes::LANES;
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
 use crate::solid::SolidShafts;
 
@@ -206,9 +207,6 @@ struct Frame {
 /// Size of the ring of recently tested triangles (a power of two).
 pub(crate) const MAILBOX: usize = 8;
 
-/// Triangles a leaf tests together (see [`Prepared::intersect4`]).
-const LANES: usize = 4;
-
 /// Slots of the mailbox for assets with large leaves (a power of two).
 const MAIL_SLOTS: usize = 64;
 
@@ -220,7 +218,8 @@ const LARGE_LEAF: u64 = 8;
 /// The triangles a ray tested recently.
 trait Mailbox {
     fn new() -> Self;
-    /// Whether `prim` was tested recently; records it if not.
+    /// Whether `prim` was tested recently; if not, records it (the caller
+    /// tests it before it leaves the leaf, unless an any-hit ends the walk).
     fn seen(&mut self, prim: u32) -> bool;
 }
 
@@ -420,10 +419,10 @@ impl<'a> Tracer<'a> {
 
     fn brute<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
         let mut best = None;
-        let last = self.view.triangles.len() as u32;
-        for first in (0..last).step_by(LANES) {
+        let count = self.view.triangles.len() as u32;
+        for first in (0..count).step_by(LANES) {
             // A short last batch repeats the last triangle.
-            let batch = std::array::from_fn(|j| (first + j as u32).min(last - 1));
+            let batch = std::array::from_fn(|j| (first + j as u32).min(count - 1));
             if self.test_batch::<ANY>(&batch, s, &mut best, s.pr.axis_order()) {
                 break;
             }
@@ -456,7 +455,8 @@ impl<'a> Tracer<'a> {
     }
 
     /// The triangle tests of one leaf's `list`, with the ray's axis order,
-    /// [`LANES`] at a time (a short last batch repeats its last triangle).
+    /// [`LANES`] at a time (see [`Prepared::intersect4`]; a short last
+    /// batch repeats its last triangle).
     #[inline(always)]
     fn leaf_loop<const ANY: bool>(
         &self,

@@ -126,3 +126,59 @@ fn dragon_matches_brute_force() {
     check("dragon res4 n6 d3", &bake_mesh(&m, 6, 3), 20000, 9);
     check("dragon res4 n5 d4", &bake_mesh(&m, 5, 4), 8000, 10);
 }
+
+/// Leaves test their triangles in batches of four (short batches padded,
+/// triangles already tested skipped) and brute force does too; this checks
+/// both against testing every triangle one by one. Half the triangles are
+/// there three times, so exact ties must go to the lowest index; n and d give leaves from
+/// one to dozens of references.
+#[test]
+fn batched_tests_match_one_by_one() {
+    let base = linespace::mesh::generate::torus_knot(2, 3, 60, 8);
+    // The first half's triangles three times (two copies side by side, one
+    // far apart), the second half's once, at the end.
+    let half = &base.triangles[..base.triangles.len() / 2];
+    let mut m = base.clone();
+    m.triangles = (half.iter())
+        .flat_map(|&t| [t, t])
+        .chain(base.triangles.iter().copied())
+        .collect();
+    for (n, d) in [(2, 3), (4, 2), (6, 1)] {
+        let asset = bake_mesh(&m, n, d);
+        let v = asset.view();
+        let tracers = [Accel::Brute, Accel::Tree, Accel::LineSpace].map(|a| Tracer::new(v, a));
+        let rays = ray_suite(&asset, 300, 40 + n as u64);
+        let mut hits = 0;
+        for (kind, r) in &rays {
+            let pr = linespace::geom::Prepared::new(r.origin, r.dir).unwrap();
+            let (tmin, tmax) = (pr.to_internal_t(r.tmin), pr.to_internal_t(r.tmax));
+            let mut one: Option<(f32, u32, f32, f32)> = None;
+            for (i, tri) in v.triangles.iter().enumerate() {
+                let limit = one.map_or(tmax, |b| b.0);
+                if let Some((t, u, w)) = pr.intersect(tri, tmin, limit) {
+                    if one.is_none_or(|b| t < b.0) {
+                        one = Some((t, i as u32, u, w));
+                    }
+                }
+            }
+            let want = one
+                .map(|(t, prim, u, w)| (pr.to_user_t(t).to_bits(), prim, u.to_bits(), w.to_bits()));
+            hits += want.is_some() as usize;
+            for t in &tracers {
+                let got = t.closest_hit(r).unwrap();
+                let got = got.map(|h| (h.t.to_bits(), h.prim, h.u.to_bits(), h.v.to_bits()));
+                assert_eq!(got, want, "n {n} d {d} {kind} {r:?}");
+                assert_eq!(
+                    t.any_hit(r).unwrap(),
+                    want.is_some(),
+                    "n {n} d {d} {kind} {r:?}"
+                );
+            }
+        }
+        assert!(
+            hits * 4 > rays.len(),
+            "n {n} d {d}: {hits} of {} rays hit",
+            rays.len()
+        );
+    }
+}
