@@ -1,7 +1,7 @@
 //! linespace: ray tracing with precomputed line spaces over N-trees.
 //!
 //! Data flow: [`mesh`] loads a triangle mesh; [`bake`] builds the [`ntree`] and
-//! every inner node's [`linespace`] and serialises them in the [`format`] of a
+//! every inner node's [`linespace`] and serialises them in the [`format`](mod@format) of a
 //! `.lsb` file; [`format::Asset`] maps a file back and validates it; [`trace`]
 //! answers ray queries against it exactly; [`verify`] re-checks a file deeply.
 //! [`geom`] holds the triangle tests all of them share.
