@@ -3,7 +3,9 @@
 //! in the same run; prints Markdown tables.
 //!
 //! `cargo bench --features peers --bench peers` (needs Debian's
-//! `libembree-dev`), `-- --quick` for the bunny only on fewer rays.
+//! `libembree-dev`), `-- --quick` for the bunny only on fewer rays,
+//! `-- --params sponza=6,3` to bake a scene at other n, d than its own,
+//! `-- --scene sponza` for the scenes named only.
 //! Every ratio compares numbers measured in this run on this machine.
 //!
 //! Triangles: the baked asset's triangles in its local frame, degenerate ones
@@ -27,8 +29,10 @@ use glam_obvhs::Vec3A;
 use linespace::bake::{self, human_bytes, Params};
 use linespace::format::{self, Asset};
 use linespace::geom::triangle_is_valid;
+use linespace::image_error::{flip, DEFAULT_PPD};
 use linespace::mesh;
-use linespace::trace::{Accel, Ray, Tracer};
+use linespace::solid::SolidShafts;
+use linespace::trace::{Accel, Ray, Shadow, Tracer};
 use obvhs::cwbvh::{builder::build_cwbvh_from_tris, CwBvh};
 use obvhs::ray::RayHit as ORayHit;
 use obvhs::triangle::Triangle;
@@ -105,34 +109,48 @@ fn unit(state: &mut u64) -> f32 {
     (splitmix(state) >> 40) as f32 / (1u64 << 24) as f32
 }
 
-/// Shadow rays and cosine-distributed diffuse rays from our closest hits of
-/// the camera rays (the diffuse hemisphere faces the camera ray's side).
-fn secondary_rays(a: &Asset, f: &Frame, cam: &[Ray]) -> (Vec<Ray>, Vec<Ray>) {
+/// Rays leaving our closest hits of the camera rays: one shadow ray and one
+/// cosine-distributed diffuse ray (its hemisphere faces the camera ray's side)
+/// per hit, in the hits' order.
+struct Secondary {
+    shadow: Vec<Ray>,
+    diffuse: Vec<Ray>,
+    /// Per hit: the camera ray's index and the cosine between the facing
+    /// normal and the light, for shading the hits as an image.
+    shading: Vec<(usize, f32)>,
+}
+
+fn secondary_rays(a: &Asset, f: &Frame, cam: &[Ray]) -> Secondary {
     let t = Tracer::new(a.view(), Accel::LineSpace);
     let tris = a.view().triangles;
-    let hits: Vec<(usize, f32, u32)> = cam
+    let hits: Vec<(usize, f32, Vec3)> = cam
         .par_iter()
         .enumerate()
-        .filter_map(|(i, r)| t.closest_hit(r).unwrap().map(|h| (i, h.t, h.prim)))
-        .collect();
-    let shadow = hits
-        .iter()
-        .map(|&(i, t, _)| f.shadow_ray(&cam[i], t))
-        .collect();
-    let diffuse = hits
-        .iter()
-        .map(|&(i, t, prim)| {
-            let r = &cam[i];
-            let v = tris[prim as usize];
+        .filter_map(|(i, r)| {
+            let h = t.closest_hit(r).unwrap()?;
+            let v = tris[h.prim as usize];
             let (a, b, c) = (
                 Vec3::new(v[0], v[1], v[2]),
                 Vec3::new(v[3], v[4], v[5]),
                 Vec3::new(v[6], v[7], v[8]),
             );
-            let mut n = (b - a).cross(c - a).normalize();
-            if n.dot(r.dir) > 0.0 {
-                n = -n;
-            }
+            let n = (b - a).cross(c - a).normalize();
+            Some((i, h.t, if n.dot(r.dir) > 0.0 { -n } else { n }))
+        })
+        .collect();
+    let shadow: Vec<Ray> = hits
+        .iter()
+        .map(|&(i, t, _)| f.shadow_ray(&cam[i], t))
+        .collect();
+    let shading = hits
+        .iter()
+        .zip(&shadow)
+        .map(|(&(i, _, n), s)| (i, n.dot(s.dir.normalize()).max(0.0)))
+        .collect();
+    let diffuse = hits
+        .iter()
+        .map(|&(i, t, n)| {
+            let r = &cam[i];
             let (u, w) = n.any_orthonormal_pair();
             let mut s = 0x5eed ^ ((i as u64) << 20);
             let (r1, r2) = (unit(&mut s), unit(&mut s));
@@ -148,7 +166,21 @@ fn secondary_rays(a: &Asset, f: &Frame, cam: &[Ray]) -> (Vec<Ray>, Vec<Ray>) {
             }
         })
         .collect();
-    (shadow, diffuse)
+    Secondary {
+        shadow,
+        diffuse,
+        shading,
+    }
+}
+
+/// The hits shaded grey (ambient 0.1 plus a Lambertian point light unless
+/// `blocked`), misses black: the image approximate shadows are judged on.
+fn shaded(shading: &[(usize, f32)], blocked: &[bool], w: u32, h: u32) -> Vec<[f32; 3]> {
+    let mut img = vec![[0.0; 3]; (w * h) as usize];
+    for (&(i, cos), &b) in shading.iter().zip(blocked) {
+        img[i] = [0.1 + if b { 0.0 } else { 0.9 * cos }; 3];
+    }
+    img
 }
 
 /// The peers' input: the asset's kept triangles in its local frame.
@@ -684,14 +716,14 @@ fn first_frames(lsb: &Path, raw: &Path, reps: usize) -> [(f64, f64, usize, usize
 struct SceneResults {
     build: String,
     rays: Vec<String>,
+    shadows: Vec<String>,
     agree: Vec<String>,
     first: String,
 }
 
-fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
+fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
     let (w, h, reps) = if quick { (320, 240, 1) } else { (640, 480, 5) };
     let m = mesh::load(&data(file)).unwrap();
-    let p = Params { n: 6, depth: 3 };
     let (bake_s, (bytes, report)) =
         timed(reps, || bake::bake(&m, p, [0; 16], &mut |_| {}).unwrap());
     let dir = tempfile::tempdir().unwrap();
@@ -720,8 +752,10 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
     let (obvhs_s, obvhs) = timed(reps, || Obvhs::build(&input));
     let per_tri = |b: f64| b / kept as f64;
     let build = format!(
-        "| {name} | {} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
+        "| {name} | {} | {}, {} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
         th(kept),
+        p.n,
+        p.depth,
         per_tri(report.file_bytes as f64),
         human_bytes(report.file_bytes),
         per_tri(embree.bytes as f64),
@@ -730,7 +764,11 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
 
     let ours = Tracer::new(asset.view(), Accel::LineSpace);
     let cam = fr.camera_rays(w, h);
-    let (shadow, diffuse) = secondary_rays(&asset, &fr, &cam);
+    let Secondary {
+        shadow,
+        diffuse,
+        shading,
+    } = secondary_rays(&asset, &fr, &cam);
     let nthreads = rayon::current_num_threads();
     let mut rays = vec![];
     let mut agree = vec![];
@@ -801,6 +839,62 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
             }
         }
     }
+    // Approximate shadows against the peers' exact ones, on the shadow rays,
+    // with their error: the share of decisions that differ from exact, and
+    // mean FLIP of the hits shaded with each mode against them shaded exactly.
+    let solid = SolidShafts::build(asset.view());
+    let approx = ours.with_solid(&solid);
+    let exact: Vec<bool> = shadow
+        .par_iter()
+        .map(|r| ours.any_hit(r).unwrap())
+        .collect();
+    let reference = shaded(&shading, &exact, w, h);
+    let deepest = p.depth - 1;
+    // Shaft answers at the root and at the deepest inner level, and solid
+    // root shafts from the origin on (a single asset's shadow rays start
+    // inside its root, so a solid `near` of 1 or more would never answer).
+    let shaft = |level, near| Shadow::Shaft { level, near };
+    let mut modes = vec![Shadow::Exact, shaft(0, 4.0)];
+    if deepest > 0 {
+        modes.extend([shaft(deepest, 4.0), shaft(deepest, 1.0)]);
+    }
+    modes.push(Shadow::Solid { near: 0.0 });
+    let mut shadows = vec![];
+    for mode in modes {
+        let got: Vec<bool> = shadow
+            .par_iter()
+            .map(|r| approx.occluded(r, mode).unwrap())
+            .collect();
+        let wrong = got.iter().zip(&exact).filter(|(a, b)| a != b).count();
+        let err = flip(
+            &reference,
+            &shaded(&shading, &got, w, h),
+            w as usize,
+            h as usize,
+            DEFAULT_PPD,
+        )
+        .mean;
+        for threads in [false, true] {
+            let [a, e, b] = rates(
+                &shadow,
+                (
+                    |r: &Ray| approx.occluded(r, mode).unwrap(),
+                    |r: &Ray| embree.any(r),
+                    |r: &Ray| obvhs.any(r),
+                ),
+                threads,
+                reps,
+            );
+            shadows.push(format!(
+                "| {name} | {mode} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} | {} ({:.2}%) | {err:.4} |",
+                if threads { nthreads } else { 1 },
+                a / e,
+                a / b,
+                th(wrong),
+                100.0 * wrong as f64 / shadow.len().max(1) as f64,
+            ));
+        }
+    }
     drop((embree, obvhs, dev));
 
     // Time to first frame, each in a fresh process.
@@ -829,6 +923,7 @@ fn run_scene(name: &str, file: &str, quick: bool) -> SceneResults {
     SceneResults {
         build,
         rays,
+        shadows,
         agree,
         first,
     }
@@ -841,26 +936,44 @@ fn main() {
         return;
     }
     let quick = args.iter().any(|a| a == "--quick");
-    let scenes: &[(&str, &str)] = if quick {
-        &[("bunny", "stanford-bunny.obj")]
-    } else {
-        &[
-            ("bunny", "stanford-bunny.obj"),
-            ("dragon", "dragon_vrip.ply.gz"),
-            ("sponza", "sponza.obj"),
-        ]
+    // Each mesh is baked at the n, d that traced fastest among those tried
+    // (README); `--params SCENE=N,D` bakes it at n N, depth D instead, e.g.
+    // the thesis's 6, 3.
+    let p = |n, depth| Params { n, depth };
+    let all = [
+        ("bunny", "stanford-bunny.obj", p(10, 2)),
+        ("dragon", "dragon_vrip.ply.gz", p(6, 3)),
+        ("sponza", "sponza.obj", p(5, 3)),
+    ];
+    let params = |scene: &str, default: Params| {
+        args.windows(2)
+            .filter(|w| w[0] == "--params")
+            .filter_map(|w| w[1].strip_prefix(scene)?.strip_prefix('='))
+            .next_back()
+            .map_or(default, |nd| {
+                let (n, d) = nd.split_once(',').expect("--params SCENE=N,D");
+                p(n.parse().expect("n"), d.parse().expect("depth"))
+            })
     };
+    let scenes = if quick { &all[..1] } else { &all[..] };
+    // `--scene NAME` (repeatable) runs only the scenes named.
+    let only: Vec<&str> = args
+        .windows(2)
+        .filter(|w| w[0] == "--scene")
+        .map(|w| w[1].as_str())
+        .collect();
     let results: Vec<SceneResults> = scenes
         .iter()
-        .map(|(name, file)| {
+        .filter(|(name, ..)| only.is_empty() || only.contains(name))
+        .map(|&(name, file, default)| {
             eprintln!("peers: {name}");
-            run_scene(name, file, quick)
+            run_scene(name, file, params(name, default), quick)
         })
         .collect();
     let threads = rayon::current_num_threads();
-    println!("## Build (ours: bake n=6, d=3; {threads} threads for every build)\n");
-    println!("| scene | triangles | ours bake (s) | ours file (B/tri) | ours open (ms, median of 21) | Embree build (s) | Embree (B/tri) | obvhs build (s) | obvhs (B/tri) |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("## Build ({threads} threads for every build)\n");
+    println!("| scene | triangles | ours n, d | ours bake (s) | ours file (B/tri) | ours open (ms, median of 21) | Embree build (s) | Embree (B/tri) | obvhs build (s) | obvhs (B/tri) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in &results {
         println!("{}", r.build);
     }
@@ -871,6 +984,14 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|");
     for r in &results {
         for l in &r.rays {
+            println!("{l}");
+        }
+    }
+    println!("\n## Shadow rays, exact and approximate (Mrays/s against the peers' exact any hit; error against our exact answers: decisions that differ, mean FLIP of the shaded hits)\n");
+    println!("| scene | ours | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs | wrong | mean FLIP |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in &results {
+        for l in &r.shadows {
             println!("{l}");
         }
     }
