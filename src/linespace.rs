@@ -289,26 +289,39 @@ fn patch_coord_along(n: usize, f: usize, p: usize, k: usize) -> usize {
     }
 }
 
+/// Marks the shafts whose hull meets `cell`: those with one `t` inside all
+/// three axes' intervals. A shaft `(pa, pb)` of face pair `(fa, fb)` has, on
+/// `fb`'s own axis, an interval fixed by `pa`, and on `fb`'s patch axes `u`
+/// and `v` one each from `pb = iu + n·iv`; so the intersection is built
+/// axis by axis, and a `pa` or an `iv` whose partial intersection is already
+/// empty skips its whole row of shafts (most of them: a hull crosses few cells).
 fn fill_row(n: u32, ax: &AxisIntervals, cell: [usize; 3], row: &mut [u32]) {
     let nn = n as usize;
     let n2 = nn * nn;
     let mut pair = 0;
     for fa in 0..FACES {
         for fb in fa + 1..FACES {
-            let base = pair * n2 * n2;
+            let kb = fb / 2;
+            let (u, v) = face_axes(kb);
             for pa in 0..n2 {
                 let ia: [usize; 3] = std::array::from_fn(|k| patch_coord_along(nn, fa, pa, k));
-                for pb in 0..n2 {
-                    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-                    for k in 0..3 {
-                        let ib = patch_coord_along(nn, fb, pb, k);
-                        let (l, h) = ax.get(pair, k, ia[k], ib, cell[k]);
-                        lo = lo.max(l);
-                        hi = hi.min(h);
+                let (l0, h0) = ax.get(pair, kb, ia[kb], 0, cell[kb]);
+                if l0 > h0 {
+                    continue;
+                }
+                for iv in 0..nn {
+                    let (l, h) = ax.get(pair, v, ia[v], iv, cell[v]);
+                    let (lo, hi) = (l0.max(l), h0.min(h));
+                    if lo > hi {
+                        continue;
                     }
-                    if lo <= hi {
-                        let s = base + pa * n2 + pb;
-                        row[s >> 5] |= 1 << (s & 31);
+                    let first = (pair * n2 + pa) * n2 + iv * nn;
+                    for iu in 0..nn {
+                        let (l, h) = ax.get(pair, u, ia[u], iu, cell[u]);
+                        if lo.max(l) <= hi.min(h) {
+                            let s = first + iu;
+                            row[s >> 5] |= 1 << (s & 31);
+                        }
                     }
                 }
             }
@@ -341,6 +354,50 @@ mod tests {
             assert!(fa < fb);
             assert_eq!(shaft_index(n, fa, pa, fb, pb), s);
             assert_eq!(shaft_index(n, fb, pb, fa, pa), s);
+        }
+    }
+
+    /// The mask table's first formulation: every shaft's three intervals
+    /// intersected in full.
+    fn fill_row_reference(n: u32, ax: &AxisIntervals, cell: [usize; 3], row: &mut [u32]) {
+        let nn = n as usize;
+        let n2 = nn * nn;
+        let mut pair = 0;
+        for fa in 0..FACES {
+            for fb in fa + 1..FACES {
+                let base = pair * n2 * n2;
+                for pa in 0..n2 {
+                    let ia: [usize; 3] = std::array::from_fn(|k| patch_coord_along(nn, fa, pa, k));
+                    for pb in 0..n2 {
+                        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+                        for k in 0..3 {
+                            let ib = patch_coord_along(nn, fb, pb, k);
+                            let (l, h) = ax.get(pair, k, ia[k], ib, cell[k]);
+                            lo = lo.max(l);
+                            hi = hi.min(h);
+                        }
+                        if lo <= hi {
+                            let s = base + pa * n2 + pb;
+                            row[s >> 5] |= 1 << (s & 31);
+                        }
+                    }
+                }
+                pair += 1;
+            }
+        }
+    }
+
+    #[test]
+    fn pruned_rows_equal_full_intersections() {
+        for n in 2..=8 {
+            let t = MaskTable::build(n);
+            let ax = AxisIntervals::new(n);
+            let nn = n as usize;
+            for c in 0..nn.pow(3) {
+                let mut row = vec![0u32; shaft_words(n)];
+                fill_row_reference(n, &ax, [c % nn, (c / nn) % nn, c / (nn * nn)], &mut row);
+                assert_eq!(t.row(c), row, "n {n}, cell {c}");
+            }
         }
     }
 
