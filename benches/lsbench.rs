@@ -15,11 +15,12 @@ use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
 
 use common::data;
+use linespace::probe;
 
 /// Camera rays over a `w × h` image looking at the asset from the front.
 fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
     let hd = a.header;
-    common::camera_rays(Vec3::from(hd.bounds_min), Vec3::from(hd.bounds_max), w, h)
+    probe::camera_rays(Vec3::from(hd.bounds_min), Vec3::from(hd.bounds_max), w, h)
 }
 
 /// Shadow rays from the camera rays' hit points towards a point light above,
@@ -30,19 +31,16 @@ fn shadow_rays(a: &Asset, cam: &[Ray]) -> Vec<Ray> {
     let hd = a.header;
     let lo = Vec3::from(hd.bounds_min);
     let hi = Vec3::from(hd.bounds_max);
-    let light = common::light(lo, hi);
+    let light = probe::light(lo, hi);
     let eps = hd.root_size * 1e-4;
     cam.iter()
         .filter_map(|r| {
-            let h = t.closest_hit(r).unwrap()?;
-            let p = r.origin + r.dir * h.t;
-            let d = light - p;
-            Some(Ray {
-                origin: p,
-                dir: d,
-                tmin: eps / d.length(),
-                tmax: 1.0,
-            })
+            Some(probe::shadow_ray(
+                r,
+                t.closest_hit(r).unwrap()?.t,
+                light,
+                eps,
+            ))
         })
         .collect()
 }

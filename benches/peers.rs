@@ -40,6 +40,7 @@ use obvhs::BvhBuildParams;
 use rayon::prelude::*;
 
 use common::data;
+use linespace::probe;
 
 /// What framing and secondary rays need of a scene.
 #[derive(Clone, Copy)]
@@ -69,30 +70,23 @@ impl Frame {
         if self.interior {
             return self.lo + (self.hi - self.lo) * Vec3::new(0.5, 0.36, 0.5);
         }
-        common::light(self.lo, self.hi)
+        probe::light(self.lo, self.hi)
     }
 
     /// Camera rays of `lsbench`, or from head height inside looking along +x
     /// (60° vertical field of view).
     fn camera_rays(&self, w: u32, h: u32) -> Vec<Ray> {
         if !self.interior {
-            return common::camera_rays(self.lo, self.hi, w, h);
+            return probe::camera_rays(self.lo, self.hi, w, h);
         }
         let eye = self.lo + (self.hi - self.lo) * Vec3::new(0.126, 0.158, 0.5);
-        common::pinhole_rays(eye, Vec3::X, Vec3::Z, Vec3::Y, 60.0, w, h)
+        probe::pinhole_rays(eye, Vec3::X, Vec3::Z, Vec3::Y, 60.0, w, h)
     }
 
     /// The shadow ray of `lsbench` from the hit at `t` on `r`: a segment
     /// ending at the light.
     fn shadow_ray(&self, r: &Ray, t: f32) -> Ray {
-        let p = r.origin + r.dir * t;
-        let d = self.light() - p;
-        Ray {
-            origin: p,
-            dir: d,
-            tmin: self.eps / d.length(),
-            tmax: 1.0,
-        }
+        probe::shadow_ray(r, t, self.light(), self.eps)
     }
 }
 

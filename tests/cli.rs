@@ -148,6 +148,93 @@ fn bake_info_verify_and_rays() {
     }
 }
 
+/// `lsbake tune` bakes each candidate, times the same rays through each
+/// (so they find the same hits), skips what cannot be baked with the reason,
+/// ranks the rest and leaves no files behind.
+#[test]
+fn tune_ranks_candidates_on_the_same_rays() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = Command::new(LSBAKE)
+        .args(["tune", KNOT, "-c", "3,2", "-c", "5,2", "-c", "16,5"])
+        .args(["--rounds", "2", "-q", "--json"])
+        .env("TMPDIR", tmp.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &v["tuning"];
+    let trials = r["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 2, "{r}");
+    let skipped = r["skipped"].as_array().unwrap();
+    assert_eq!(skipped.len(), 1, "{r}");
+    assert_eq!(skipped[0][0]["n"], 16);
+    assert!(
+        skipped[0][1].as_str().unwrap().contains("needs about"),
+        "{r}"
+    );
+    assert_eq!(r["probe"]["camera_rays"], 6 * 160 * 120);
+    let shadow = r["probe"]["shadow_rays"].as_u64().unwrap();
+    let (a, b) = (&trials[0], &trials[1]);
+    assert!(a["probe_seconds"].as_f64().unwrap() <= b["probe_seconds"].as_f64().unwrap());
+    for k in ["camera_hits", "shadow_blocked"] {
+        assert_eq!(a[k], b[k], "{k}");
+    }
+    let hits = a["camera_hits"].as_u64().unwrap();
+    assert!(
+        hits > 1000 && hits == shadow,
+        "{hits} hits, {shadow} shadow rays"
+    );
+    let blocked = a["shadow_blocked"].as_u64().unwrap();
+    assert!(
+        blocked > 0 && blocked < shadow,
+        "{blocked} of {shadow} blocked"
+    );
+    for t in trials {
+        for k in ["camera_mrays", "shadow_mrays", "open_ms", "bake_seconds"] {
+            let x = t[k].as_f64().unwrap();
+            assert!(x > 0.0 && x.is_finite(), "{k} = {x}");
+        }
+    }
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
+    // The table names the fastest setting; a malformed candidate is refused.
+    let o = run(
+        LSBAKE,
+        &["tune", KNOT, "-c", "4,2", "--rounds", "1", "-q"],
+        "",
+    );
+    assert!(
+        o.status.success()
+            && text(&o.stdout).contains("fastest: lsbake")
+            && text(&o.stdout).contains("-n 4 -d 2"),
+        "{}",
+        text(&o.stdout)
+    );
+    // The user's own rays instead of six views; a bad one is named by line.
+    let rays = tmp.path().join("rays.txt");
+    std::fs::write(&rays, "# two rays\n0 0 5 0 0 -1\n3 0 0 -1 0 0 0 10\n").unwrap();
+    let r = rays.to_str().unwrap();
+    let o = run(
+        LSBAKE,
+        &["tune", KNOT, "--rays", r, "-c", "4,2", "-q", "--json"],
+        "",
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["tuning"]["probe"]["camera_rays"], 2, "{v}");
+    std::fs::write(&rays, "0 0 5 0 0 -1\n\n0 0 5 0 0 0\n").unwrap();
+    let o = run(LSBAKE, &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"], "");
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("rays.txt:3: ray direction is zero"),
+        "{err}"
+    );
+    let o = run(LSBAKE, &["tune", KNOT, "-c", "4;2"], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("expected N,D"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
 #[test]
 fn bad_input_gives_clear_errors_and_no_output_file() {
     let dir = tempfile::tempdir().unwrap();

@@ -10,7 +10,10 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use linespace::bake::{self, human_bytes, Params};
 use linespace::format::{self, Asset};
-use linespace::verify;
+use linespace::{tune, verify};
+
+mod cli;
+use cli::spinner;
 
 /// Bake a triangle mesh (OBJ, PLY, PLY.GZ, glTF, GLB) into a line-space asset.
 #[derive(Parser)]
@@ -59,6 +62,51 @@ enum Command {
     },
     /// Check an asset completely: checksum, every line-space bit, every leaf.
     Verify { file: PathBuf },
+    /// Bake a mesh at several n, d and trace the same rays through each
+    /// (closest hits from six views, shadow rays from their hits; one thread,
+    /// interleaved rounds): which setting is fastest for this mesh.
+    Tune(TuneArgs),
+}
+
+#[derive(Args)]
+struct TuneArgs {
+    /// The mesh to bake.
+    mesh: PathBuf,
+    /// A setting to try, as N,D; repeatable [default: 4,3 5,3 6,3 7,3 8,2 10,2 12,2].
+    #[arg(short, long = "candidate", value_name = "N,D", value_parser = parse_params)]
+    candidate: Vec<Params>,
+    /// Camera rays to trace instead of six views of the mesh: one per line,
+    /// `ox oy oz dx dy dz [tmin tmax]` in the mesh's coordinates, as
+    /// `lsrender rays` reads them (for a mesh seen from inside, say).
+    #[arg(long, value_name = "FILE")]
+    rays: Option<PathBuf>,
+    /// Timing rounds; each candidate's best counts.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    rounds: u32,
+    /// Print the results as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// No progress display.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+/// `N,D` as bake parameters, checked as a bake checks them.
+fn parse_params(s: &str) -> Result<Params, String> {
+    let (n, d) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}`: expected N,D (for example 6,3)"))?;
+    let num = |x: &str, what: &str| {
+        x.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{s}`: {what} `{x}` is not a whole number"))
+    };
+    let p = Params {
+        n: num(n, "n")?,
+        depth: num(d, "depth")?,
+    };
+    bake::check_params(p).map_err(|e| format!("`{s}`: {e}"))?;
+    Ok(p)
 }
 
 fn main() -> ExitCode {
@@ -66,6 +114,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Info { file, json }) => info(&file, json),
         Some(Command::Verify { file }) => verify_file(&file),
+        Some(Command::Tune(a)) => run_tune(a),
         None => run_bake(cli.bake),
     };
     match result.and_then(|out| emit(&out)) {
@@ -91,6 +140,90 @@ fn default_output(mesh: &Path) -> PathBuf {
     mesh.with_file_name(format!("{stem}.lsb"))
 }
 
+fn run_tune(a: TuneArgs) -> Result<String> {
+    let candidates = if a.candidate.is_empty() {
+        tune::CANDIDATES.to_vec()
+    } else {
+        a.candidate
+    };
+    let bar = spinner(a.quiet);
+    bar.set_message(format!("reading {}", a.mesh.display()));
+    let mesh = linespace::mesh::load(&a.mesh)?;
+    let text = match &a.rays {
+        Some(f) => {
+            Some(std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?)
+        }
+        None => None,
+    };
+    let rays = text
+        .as_deref()
+        .map_or(tune::Rays::SixViews, tune::Rays::Text);
+    let dir = std::env::temp_dir();
+    let r = tune::tune(
+        &mesh,
+        &candidates,
+        rays,
+        a.rounds as usize,
+        &dir,
+        &mut |step| bar.set_message(step.to_string()),
+    )
+    .map_err(|e| match (e, &a.rays) {
+        (tune::TuneError::Ray { line, what }, Some(f)) => {
+            anyhow::anyhow!("{}:{line}: {what}", f.display())
+        }
+        (e, _) => anyhow::Error::new(e).context(format!("tuning in {}", dir.display())),
+    })?;
+    bar.finish_and_clear();
+    if a.json {
+        let v = serde_json::json!({ "mesh": a.mesh, "tuning": r });
+        return Ok(serde_json::to_string_pretty(&v)? + "\n");
+    }
+    let mut o = String::new();
+    writeln!(
+        o,
+        "{}: {} camera rays ({}) and {} shadow rays, one thread, best of {} interleaved rounds",
+        a.mesh.display(),
+        r.probe.camera_rays,
+        a.rays
+            .as_ref()
+            .map_or("six views".into(), |f| format!("from {}", f.display())),
+        r.probe.shadow_rays,
+        r.probe.rounds
+    )?;
+    writeln!(
+        o,
+        "  n, d   bake (s)        file   open (ms)   camera (Mrays/s)   shadow (Mrays/s)   time"
+    )?;
+    let fastest = r.trials.first().map_or(1.0, |t| t.probe_seconds);
+    for t in &r.trials {
+        writeln!(
+            o,
+            "{:>3}, {}   {:>8.3}  {:>10}   {:>9.3}   {:>16.2}   {:>16.2}   {:.2}",
+            t.params.n,
+            t.params.depth,
+            t.bake_seconds,
+            human_bytes(t.file_bytes),
+            t.open_ms,
+            t.camera_mrays,
+            t.shadow_mrays,
+            t.probe_seconds / fastest
+        )?;
+    }
+    for (p, why) in &r.skipped {
+        writeln!(o, "  skipped n {}, d {}: {why}", p.n, p.depth)?;
+    }
+    if let Some(t) = r.trials.first() {
+        writeln!(
+            o,
+            "fastest: lsbake {} -n {} -d {} (timings differ between runs by a few percent)",
+            a.mesh.display(),
+            t.params.n,
+            t.params.depth
+        )?;
+    }
+    Ok(o)
+}
+
 fn run_bake(a: BakeArgs) -> Result<String> {
     let mut o = String::new();
     let mesh_path = a.mesh.expect("clap requires the mesh");
@@ -100,17 +233,7 @@ fn run_bake(a: BakeArgs) -> Result<String> {
     };
     bake::check_params(params)?;
     let out = a.output.unwrap_or_else(|| default_output(&mesh_path));
-    let bar = if a.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::new_spinner();
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
-                .expect("valid template"),
-        );
-        b.enable_steady_tick(std::time::Duration::from_millis(100));
-        b
-    };
+    let bar = spinner(a.quiet);
     bar.set_message(format!("reading {}", mesh_path.display()));
     let t = Instant::now();
     let source_hash = bake::source_hash(&mesh_path)

@@ -21,6 +21,9 @@ use linespace::tlas::TlasKind;
 use linespace::trace::{Accel, Shadow, Tracer};
 use serde_json::json;
 
+mod cli;
+use cli::spinner;
+
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
 
@@ -308,19 +311,6 @@ fn load_scene(path: &Path, args: &SceneArgs, quiet: bool) -> Result<Scene> {
     )?;
     bar.finish_and_clear();
     Ok(scene)
-}
-
-fn spinner(quiet: bool) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::new_spinner();
-    b.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
-            .expect("valid template"),
-    );
-    b.enable_steady_tick(std::time::Duration::from_millis(100));
-    b
 }
 
 fn global_params(a: &SceneArgs) -> Params {
