@@ -860,14 +860,17 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
             .map(|r| approx.occluded(r, mode).unwrap())
             .collect();
         let wrong = got.iter().zip(&exact).filter(|(a, b)| a != b).count();
-        let err = flip(
+        // Mean over the hit pixels: the misses are black in both images.
+        let map = flip(
             &reference,
             &shaded(&shading, &got, w, h),
             w as usize,
             h as usize,
             DEFAULT_PPD,
         )
-        .mean;
+        .map;
+        let err = shading.iter().map(|&(i, _)| f64::from(map[i])).sum::<f64>()
+            / shading.len().max(1) as f64;
         for threads in [false, true] {
             let [a, e, b] = rates(
                 &shadow,
@@ -930,8 +933,8 @@ fn main() {
         return;
     }
     let quick = args.iter().any(|a| a == "--quick");
-    // Each mesh is baked at the n, d that traced fastest among those tried
-    // (README); `--params SCENE=N,D` bakes it at n N, depth D instead, e.g.
+    // Each mesh is baked at the n, d that traced these rays fastest among
+    // those tried (README); `--params SCENE=N,D` bakes it at n N, depth D instead, e.g.
     // the thesis's 6, 3.
     let p = |n, depth| Params { n, depth };
     let all = [
@@ -956,6 +959,15 @@ fn main() {
         .filter(|w| w[0] == "--scene")
         .map(|w| w[1].as_str())
         .collect();
+    let named = |s: &str| scenes.iter().any(|(name, ..)| *name == s);
+    for w in args.windows(2) {
+        let scene = match w[0].as_str() {
+            "--scene" => w[1].as_str(),
+            "--params" => w[1].split('=').next().unwrap_or(""),
+            _ => continue,
+        };
+        assert!(named(scene), "{} {}: no such scene here", w[0], w[1]);
+    }
     let results: Vec<SceneResults> = scenes
         .iter()
         .filter(|(name, ..)| only.is_empty() || only.contains(name))
@@ -981,7 +993,7 @@ fn main() {
             println!("{l}");
         }
     }
-    println!("\n## Shadow rays, exact and approximate (Mrays/s against the peers' exact any hit; error against our exact answers: decisions that differ, mean FLIP of the shaded hits)\n");
+    println!("\n## Shadow rays, exact and approximate (Mrays/s against the peers' exact any hit; error against our exact answers: decisions that differ, mean FLIP over the shaded hits' pixels)\n");
     println!("| scene | ours | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs | wrong | mean FLIP |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in &results {

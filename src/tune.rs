@@ -1,8 +1,9 @@
 //! Choosing `n` and `d` for a mesh by measurement (`lsbake tune`): the best
-//! setting depends on the mesh (for the Stanford bunny n 10, d 2 traces
-//! faster than the thesis's 6, 3, for the dragon it does not), so each
-//! candidate is baked, opened from a file and timed on the same probe rays,
-//! in interleaved rounds so that a slow phase of the machine hits all alike.
+//! setting depends on the mesh and the rays (the Stanford bunny traces 1.4×
+//! faster at n 8, d 2 than at the thesis's 6, 3 from outside, the dragon
+//! about alike at several), so each candidate is baked, opened from a file
+//! and timed on the same probe rays, in interleaved rounds so that a slow
+//! phase of the machine hits all alike.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -45,7 +46,8 @@ pub struct Trial {
     pub camera_mrays: f64,
     /// Any hits of the shadow rays, one thread, best round.
     pub shadow_mrays: f64,
-    /// Best round's camera and shadow passes together.
+    /// The best camera pass and the best shadow pass together (each the
+    /// fastest of its rounds).
     pub probe_seconds: f64,
     /// Camera rays that hit (the same for every candidate: exact tracing).
     pub camera_hits: usize,
@@ -68,6 +70,10 @@ pub enum TuneError {
     Io(#[from] std::io::Error),
     #[error("line {line}: {what}")]
     Ray { line: usize, what: String },
+    #[error("no rays to trace")]
+    NoRays,
+    #[error("no candidate could be baked: {0}")]
+    NothingBaked(String),
 }
 
 /// The probe rays of a tuning run.
@@ -140,15 +146,11 @@ pub fn tune(
         baked.push(asset);
     }
     let Some(first) = baked.first() else {
-        return Ok(Tuning {
-            probe: Probe {
-                camera_rays: 0,
-                shadow_rays: 0,
-                rounds,
-            },
-            trials,
-            skipped,
-        });
+        let why: Vec<String> = skipped
+            .iter()
+            .map(|(p, e)| format!("n {}, d {}: {e}", p.n, p.depth))
+            .collect();
+        return Err(TuneError::NothingBaked(why.join("; ")));
     };
     // Every bake of one mesh has the same bounds and frame, so one ray set
     // serves them all; the shadow rays leave the first one's exact hits.
@@ -169,6 +171,9 @@ pub fn tune(
             out
         }
     };
+    if camera.is_empty() {
+        return Err(TuneError::NoRays);
+    }
     let light = probe::light(lo, hi);
     let eps = h.root_size * 1e-4;
     let shadow: Vec<Ray> = camera

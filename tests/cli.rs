@@ -154,8 +154,10 @@ fn bake_info_verify_and_rays() {
 #[test]
 fn tune_ranks_candidates_on_the_same_rays() {
     let tmp = tempfile::tempdir().unwrap();
+    // A root of 2³ leaves holds hundreds of triangles each: many times
+    // slower than n 6, d 2 on every ray, whatever the machine's noise.
     let o = Command::new(LSBAKE)
-        .args(["tune", KNOT, "-c", "3,2", "-c", "5,2", "-c", "16,5"])
+        .args(["tune", KNOT, "-c", "2,1", "-c", "6,2", "-c", "16,5"])
         .args(["--rounds", "2", "-q", "--json"])
         .env("TMPDIR", tmp.path())
         .output()
@@ -172,10 +174,17 @@ fn tune_ranks_candidates_on_the_same_rays() {
         skipped[0][1].as_str().unwrap().contains("needs about"),
         "{r}"
     );
-    assert_eq!(r["probe"]["camera_rays"], 6 * 160 * 120);
+    let cameras = r["probe"]["camera_rays"].as_u64().unwrap();
+    assert_eq!(cameras, 6 * 160 * 120);
     let shadow = r["probe"]["shadow_rays"].as_u64().unwrap();
     let (a, b) = (&trials[0], &trials[1]);
-    assert!(a["probe_seconds"].as_f64().unwrap() <= b["probe_seconds"].as_f64().unwrap());
+    assert_eq!(
+        (a["params"]["n"].as_u64(), b["params"]["n"].as_u64()),
+        (Some(6), Some(2)),
+        "{r}"
+    );
+    let seconds = |t: &serde_json::Value| t["probe_seconds"].as_f64().unwrap();
+    assert!(seconds(b) > 3.0 * seconds(a), "{r}");
     for k in ["camera_hits", "shadow_blocked"] {
         assert_eq!(a[k], b[k], "{k}");
     }
@@ -194,8 +203,30 @@ fn tune_ranks_candidates_on_the_same_rays() {
             let x = t[k].as_f64().unwrap();
             assert!(x > 0.0 && x.is_finite(), "{k} = {x}");
         }
+        // Each rate and the total are of one candidate's passes.
+        let f = |k: &str| t[k].as_f64().unwrap() * 1e6;
+        let sum = cameras as f64 / f("camera_mrays") + shadow as f64 / f("shadow_mrays");
+        assert!((sum / seconds(t) - 1.0).abs() < 1e-6, "{t}");
     }
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
+    // Nothing to measure is an error: no candidate bakes, or no rays.
+    let o = run(LSBAKE, &["tune", KNOT, "-c", "16,5", "-q"], "");
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success()
+            && err.contains("no candidate could be baked")
+            && err.contains("n 16, d 5"),
+        "{err}"
+    );
+    let rays = tmp.path().join("rays.txt");
+    let r = rays.to_str().unwrap();
+    std::fs::write(&rays, "# nothing\n").unwrap();
+    let o = run(LSBAKE, &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"], "");
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("rays.txt: no rays"),
+        "{err}"
+    );
     // The table names the fastest setting; a malformed candidate is refused.
     let o = run(
         LSBAKE,
@@ -210,9 +241,7 @@ fn tune_ranks_candidates_on_the_same_rays() {
         text(&o.stdout)
     );
     // The user's own rays instead of six views; a bad one is named by line.
-    let rays = tmp.path().join("rays.txt");
     std::fs::write(&rays, "# two rays\n0 0 5 0 0 -1\n3 0 0 -1 0 0 0 10\n").unwrap();
-    let r = rays.to_str().unwrap();
     let o = run(
         LSBAKE,
         &["tune", KNOT, "--rays", r, "-c", "4,2", "-q", "--json"],

@@ -171,6 +171,7 @@ fn run_tune(a: TuneArgs) -> Result<String> {
         (tune::TuneError::Ray { line, what }, Some(f)) => {
             anyhow::anyhow!("{}:{line}: {what}", f.display())
         }
+        (tune::TuneError::NoRays, Some(f)) => anyhow::anyhow!("{}: no rays", f.display()),
         (e, _) => anyhow::Error::new(e).context(format!("tuning in {}", dir.display())),
     })?;
     bar.finish_and_clear();
@@ -181,7 +182,7 @@ fn run_tune(a: TuneArgs) -> Result<String> {
     let mut o = String::new();
     writeln!(
         o,
-        "{}: {} camera rays ({}) and {} shadow rays, one thread, best of {} interleaved rounds",
+        "{}: {} camera rays ({}) and {} shadow rays, one thread, each pass the best of {} interleaved rounds",
         a.mesh.display(),
         r.probe.camera_rays,
         a.rays
