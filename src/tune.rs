@@ -104,6 +104,10 @@ pub fn tune(
     dir: &Path,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Tuning, TuneError> {
+    // A malformed ray file is refused before anything is baked.
+    if let Rays::Text(text) = rays {
+        parse_rays(text, [0.0; 3], None)?;
+    }
     let rounds = rounds.max(1);
     let tmp = tempfile::tempdir_in(dir)?;
     let mut baked: Vec<Asset> = vec![];
@@ -159,21 +163,8 @@ pub fn tune(
     let tracer = Tracer::new(first.view(), Accel::LineSpace);
     let camera = match rays {
         Rays::SixViews => probe::six_views(lo, hi, VIEW.0, VIEW.1),
-        Rays::Text(text) => {
-            let mut out = vec![];
-            for (i, line) in text.lines().enumerate() {
-                let bad = |what: String| TuneError::Ray { line: i + 1, what };
-                if let RayLine::Ray(r) = parse_ray(line, h.frame_offset).map_err(bad)? {
-                    tracer.closest_hit(&r).map_err(|e| bad(e.to_string()))?;
-                    out.push(r);
-                }
-            }
-            out
-        }
+        Rays::Text(text) => parse_rays(text, h.frame_offset, Some(&tracer))?,
     };
-    if camera.is_empty() {
-        return Err(TuneError::NoRays);
-    }
     let light = probe::light(lo, hi);
     let eps = h.root_size * 1e-4;
     let shadow: Vec<Ray> = camera
@@ -222,4 +213,27 @@ pub fn tune(
         trials,
         skipped,
     })
+}
+
+/// The rays of `text` in the asset frame given by `offset`, each checked by
+/// `tracer` if one is given (a ray it would refuse is an error here).
+fn parse_rays(
+    text: &str,
+    offset: [f64; 3],
+    tracer: Option<&Tracer<'_>>,
+) -> Result<Vec<Ray>, TuneError> {
+    let mut out = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let bad = |what: String| TuneError::Ray { line: i + 1, what };
+        if let RayLine::Ray(r) = parse_ray(line, offset).map_err(bad)? {
+            if let Some(t) = tracer {
+                t.closest_hit(&r).map_err(|e| bad(e.to_string()))?;
+            }
+            out.push(r);
+        }
+    }
+    if out.is_empty() {
+        return Err(TuneError::NoRays);
+    }
+    Ok(out)
 }
