@@ -64,7 +64,8 @@ enum Command {
     Verify { file: PathBuf },
     /// Bake a mesh at several n, d and trace the same rays through each
     /// (closest hits from six views, shadow rays from their hits; one thread,
-    /// interleaved rounds): which setting is fastest for this mesh.
+    /// interleaved rounds): which setting is fastest for this mesh. The
+    /// candidates' files stay in the temporary folder (TMPDIR) while it runs.
     Tune(TuneArgs),
 }
 
