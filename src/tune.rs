@@ -76,6 +76,13 @@ pub enum TuneError {
     NothingBaked(String),
 }
 
+/// A candidate that could not be baked, and why.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Skipped {
+    pub params: Params,
+    pub reason: String,
+}
+
 /// The probe rays of a tuning run.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Probe {
@@ -90,7 +97,7 @@ pub struct Probe {
 pub struct Tuning {
     pub probe: Probe,
     pub trials: Vec<Trial>,
-    pub skipped: Vec<(Params, String)>,
+    pub skipped: Vec<Skipped>,
 }
 
 /// Bakes `mesh` at each of `candidates` into files in `dir` (removed
@@ -119,7 +126,10 @@ pub fn tune(
         let bytes = match bake::bake(mesh, p, [0; 16], &mut |_| {}) {
             Ok((bytes, _)) => bytes,
             Err(e) => {
-                skipped.push((p, e.to_string()));
+                skipped.push(Skipped {
+                    params: p,
+                    reason: e.to_string(),
+                });
                 continue;
             }
         };
@@ -152,7 +162,7 @@ pub fn tune(
     let Some(first) = baked.first() else {
         let why: Vec<String> = skipped
             .iter()
-            .map(|(p, e)| format!("n {}, d {}: {e}", p.n, p.depth))
+            .map(|s| format!("n {}, d {}: {}", s.params.n, s.params.depth, s.reason))
             .collect();
         return Err(TuneError::NothingBaked(why.join("; ")));
     };

@@ -169,9 +169,12 @@ fn tune_ranks_candidates_on_the_same_rays() {
     assert_eq!(trials.len(), 2, "{r}");
     let skipped = r["skipped"].as_array().unwrap();
     assert_eq!(skipped.len(), 1, "{r}");
-    assert_eq!(skipped[0][0]["n"], 16);
+    assert_eq!(skipped[0]["params"]["n"], 16);
     assert!(
-        skipped[0][1].as_str().unwrap().contains("needs about"),
+        skipped[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("needs about"),
         "{r}"
     );
     let cameras = r["probe"]["camera_rays"].as_u64().unwrap();

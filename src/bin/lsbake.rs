@@ -211,8 +211,9 @@ fn run_tune(a: TuneArgs) -> Result<String> {
             t.probe_seconds / fastest
         )?;
     }
-    for (p, why) in &r.skipped {
-        writeln!(o, "  skipped n {}, d {}: {why}", p.n, p.depth)?;
+    for s in &r.skipped {
+        let p = s.params;
+        writeln!(o, "  skipped n {}, d {}: {}", p.n, p.depth, s.reason)?;
     }
     if let Some(t) = r.trials.first() {
         writeln!(
