@@ -510,7 +510,11 @@ impl<'a> World<'a> {
     pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3) {
         let i = hit.instance as usize;
         let t = &self.asset_of(i).view().triangles[hit.prim as usize];
-        let local = [0, 1, 2].map(|k| Vec3::new(t[3 * k], t[3 * k + 1], t[3 * k + 2]));
+        let local = [
+            Vec3::new(t[0], t[1], t[2]),
+            Vec3::new(t[3], t[4], t[5]),
+            Vec3::new(t[6], t[7], t[8]),
+        ];
         let n = self.placed[i].normal((local[1] - local[0]).cross(local[2] - local[0]));
         (local, n.normalize_or_zero())
     }
