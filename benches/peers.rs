@@ -934,8 +934,8 @@ fn main() {
     }
     let quick = args.iter().any(|a| a == "--quick");
     // Each mesh is baked at the n, d that traced these rays fastest among
-    // those tried (README); `--params SCENE=N,D` bakes it at n N, depth D instead, e.g.
-    // the thesis's 6, 3.
+    // those tried (README); `--params SCENE=N,D` bakes it at n N, depth D
+    // instead, e.g. the thesis's 6, 3.
     let p = |n, depth| Params { n, depth };
     let all = [
         ("bunny", "stanford-bunny.obj", p(10, 2)),
@@ -977,44 +977,73 @@ fn main() {
         })
         .collect();
     let threads = rayon::current_num_threads();
-    println!("## Build ({threads} threads for every build)\n");
-    println!("| scene | triangles | ours n, d | ours bake (s) | ours file (B/tri) | ours open (ms, median of 21) | Embree build (s) | Embree (B/tri) | obvhs build (s) | obvhs (B/tri) |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    for r in &results {
-        println!("{}", r.build);
-    }
-    println!("\n## Rays (Mrays/s, best pass of interleaved rounds)\n");
-    println!(
-        "| scene | rays | query | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs |"
+    let rows = |f: fn(&SceneResults) -> &[String]| -> Vec<&String> {
+        results.iter().flat_map(f).collect()
+    };
+    table(
+        &format!("Build ({threads} threads for every build)"),
+        &[
+            "scene",
+            "triangles",
+            "ours n, d",
+            "ours bake (s)",
+            "ours file (B/tri)",
+            "ours open (ms, median of 21)",
+            "Embree build (s)",
+            "Embree (B/tri)",
+            "obvhs build (s)",
+            "obvhs (B/tri)",
+        ],
+        &rows(|r| std::slice::from_ref(&r.build)),
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
-    for r in &results {
-        for l in &r.rays {
-            println!("{l}");
-        }
-    }
-    println!("\n## Shadow rays, exact and approximate (Mrays/s against the peers' exact any hit; error against our exact answers: decisions that differ, mean FLIP over the shaded hits' pixels)\n");
-    println!("| scene | ours | threads | ours | Embree | obvhs | ours / Embree | ours / obvhs | wrong | mean FLIP |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    for r in &results {
-        for l in &r.shadows {
-            println!("{l}");
-        }
-    }
-    println!("\n## Agreement with ours (same rays)\n");
-    println!("| scene | rays | query | hits ours / Embree / obvhs | Embree ties | Embree disagree | obvhs ties | obvhs disagree |");
-    println!("|---|---|---|---|---|---|---|---|");
-    for r in &results {
-        for l in &r.agree {
-            println!("{l}");
-        }
-    }
-    println!(
-        "\n## Time to first frame from a fresh process (ms: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays, {threads} threads)\n"
+    table(
+        "Rays (Mrays/s, best pass of interleaved rounds)",
+        &[
+            "scene",
+            "rays",
+            "query",
+            "threads",
+            "ours",
+            "Embree",
+            "obvhs",
+            "ours / Embree",
+            "ours / obvhs",
+        ],
+        &rows(|r| &r.rays),
     );
-    println!("| scene | ours (open + frame) | Embree (device + build + frame) | obvhs (build + frame) | hits ours / Embree / obvhs | shadowed ours / Embree / obvhs |");
-    println!("|---|---|---|---|---|---|");
-    for r in &results {
-        println!("{}", r.first);
+    table(
+        "Shadow rays, exact and approximate (Mrays/s against the peers' exact any hit; error against our exact answers: decisions that differ, mean FLIP over the shaded hits' pixels)",
+        &["scene", "ours", "threads", "ours", "Embree", "obvhs", "ours / Embree", "ours / obvhs", "wrong", "mean FLIP"],
+        &rows(|r| &r.shadows),
+    );
+    table(
+        "Agreement with ours (same rays)",
+        &[
+            "scene",
+            "rays",
+            "query",
+            "hits ours / Embree / obvhs",
+            "Embree ties",
+            "Embree disagree",
+            "obvhs ties",
+            "obvhs disagree",
+        ],
+        &rows(|r| &r.agree),
+    );
+    table(
+        &format!("Time to first frame from a fresh process (ms: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays, {threads} threads)"),
+        &["scene", "ours (open + frame)", "Embree (device + build + frame)", "obvhs (build + frame)", "hits ours / Embree / obvhs", "shadowed ours / Embree / obvhs"],
+        &rows(|r| std::slice::from_ref(&r.first)),
+    );
+}
+
+/// Prints a Markdown table: a `##` title, the header row, its rule, the rows.
+fn table(title: &str, header: &[&str], rows: &[&String]) {
+    println!("## {title}\n");
+    println!("| {} |", header.join(" | "));
+    println!("|{}", "---|".repeat(header.len()));
+    for r in rows {
+        println!("{r}");
     }
+    println!();
 }

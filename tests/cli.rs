@@ -213,22 +213,24 @@ fn tune_ranks_candidates_on_the_same_rays() {
     }
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
     // Nothing to measure is an error: no candidate bakes, or no rays.
-    let o = run(LSBAKE, &["tune", KNOT, "-c", "16,5", "-q"], "");
-    let err = text(&o.stderr);
-    assert!(
-        !o.status.success()
-            && err.contains("no candidate could be baked")
-            && err.contains("n 16, d 5"),
-        "{err}"
+    let refused = |args: &[&str], needles: &[&str]| {
+        let o = run(LSBAKE, args, "");
+        let err = text(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: {err}");
+        }
+    };
+    refused(
+        &["tune", KNOT, "-c", "16,5", "-q"],
+        &["no candidate could be baked", "n 16, d 5"],
     );
     let rays = tmp.path().join("rays.txt");
     let r = rays.to_str().unwrap();
     std::fs::write(&rays, "# nothing\n").unwrap();
-    let o = run(LSBAKE, &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"], "");
-    let err = text(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("rays.txt: no rays"),
-        "{err}"
+    refused(
+        &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"],
+        &["rays.txt: no rays"],
     );
     // The table names the fastest setting; a malformed candidate is refused.
     let o = run(
@@ -253,18 +255,11 @@ fn tune_ranks_candidates_on_the_same_rays() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["tuning"]["probe"]["camera_rays"], 2, "{v}");
     std::fs::write(&rays, "0 0 5 0 0 -1\n\n0 0 5 0 0 0\n").unwrap();
-    let o = run(LSBAKE, &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"], "");
-    let err = text(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("rays.txt:3: ray direction is zero"),
-        "{err}"
+    refused(
+        &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"],
+        &["rays.txt:3: ray direction is zero"],
     );
-    let o = run(LSBAKE, &["tune", KNOT, "-c", "4;2"], "");
-    assert!(
-        !o.status.success() && text(&o.stderr).contains("expected N,D"),
-        "{}",
-        text(&o.stderr)
-    );
+    refused(&["tune", KNOT, "-c", "4;2"], &["expected N,D"]);
 }
 
 #[test]
