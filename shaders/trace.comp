@@ -1,6 +1,9 @@
 // The GPU backend's one kernel: the CPU's exact traversal (src/trace.rs,
 // src/tlas.rs, src/render/world.rs, src/render/mod.rs) ported operation for
 // operation, so that both backends give the same hits from the same bytes.
+// One difference: the CPU walks an exact any hit that leaves the root from
+// inside from the root's exit back; this kernel walks it forwards. The
+// answer is the same (the same triangle tests), only the work differs.
 //
 // Parity rules: every float expression whose rounding matters is `precise`
 // (no fused multiply-add the CPU does not do); divisions and square roots,

@@ -8,7 +8,11 @@
 //! DDA state. Before a filled inner child is entered its line space is asked
 //! whether the shaft holding that chord contains any geometry; an empty shaft
 //! proves the ray misses everything in the child. (Not asked for the children
-//! that hold the start of a segment starting inside the root: see `walk`.)
+//! that hold the start of a segment starting inside the root: see `walk_with`.)
+//! An exact any hit needs no order: a segment that leaves the root from
+//! inside (a shadow ray) is walked from the root's exit back to its start,
+//! which meets an occluder's near side before the cells of the surface the
+//! ray leaves.
 //!
 //! Robustness: directions are scaled by a power of two (exact) and components
 //! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
@@ -147,6 +151,29 @@ fn setup(ray: &Ray) -> Result<Setup, RayError> {
         tmax: pr.to_internal_t(ray.tmax),
         pr,
     })
+}
+
+/// The line a walk steps along, in the ray's internal units: the caller's
+/// ray, or the same segment from its far end (see `walk_with`).
+struct Line {
+    origin: Vec3,
+    dir: Vec3,
+    tmin: f32,
+    tmax: f32,
+}
+
+/// See [`Tracer::start`].
+struct Start {
+    w: Walk,
+    inv: Vec3,
+    base0: [f32; 3],
+    t_near: f32,
+    a_in: usize,
+    t_far: f32,
+    a_out: usize,
+    t_shift: f32,
+    t_start: f32,
+    t_end: f32,
 }
 
 /// A tracer over one asset.
@@ -332,6 +359,20 @@ struct Walk {
     scale: [[f32; 3]; MAX_DEPTH as usize],
     inv_scale: [[f32; 3]; MAX_DEPTH as usize],
     slack: f32,
+}
+
+impl Walk {
+    /// The constants of the opposite direction: these negated, exactly
+    /// (`slack` is the entry's).
+    fn reversed(&self) -> Walk {
+        Walk {
+            pos: self.pos.map(|p| !p),
+            step: self.step.map(|s| -s),
+            scale: self.scale.map(|l| l.map(|x| -x)),
+            inv_scale: self.inv_scale.map(|l| l.map(|x| -x)),
+            slack: 0.0,
+        }
+    }
 }
 
 impl<'a> Tracer<'a> {
@@ -583,16 +624,13 @@ impl<'a> Tracer<'a> {
         }
     }
 
-    /// [`Self::walk`] with the leaf tests `L`.
-    fn walk_with<const ANY: bool, L: LeafTests>(
-        &self,
-        s: &Setup,
-        early: Early,
-    ) -> Option<(f32, u32, f32, f32)> {
-        let n = self.n;
-        let nf = n as f32;
-        let use_ls = self.accel == Accel::LineSpace;
-        let mut dir = s.pr.dir;
+    /// Where a walk along `line` starts: the stepping constants, the root's
+    /// frame and chord, and the part of the line's interval inside the root;
+    /// `None` if that is empty.
+    #[inline(always)]
+    fn start(&self, line: &Line) -> Option<Start> {
+        let nf = self.n as f32;
+        let mut dir = line.dir;
         for k in 0..3 {
             if dir[k].abs() < TINY {
                 dir[k] = TINY.copysign(dir[k]);
@@ -600,30 +638,6 @@ impl<'a> Tracer<'a> {
         }
         let inv = dir.recip();
         let pos = [dir.x > 0.0, dir.y > 0.0, dir.z > 0.0];
-        // Root chord with the caller's origin; far origins are rebased.
-        let root_min = self.root_min;
-        let cell0 = self.root_size / nf;
-        let chord = |o: Vec3| {
-            let lo = (root_min - o) * inv;
-            let hi = (root_min + Vec3::splat(self.root_size) - o) * inv;
-            (lo.min(hi), lo.max(hi))
-        };
-        // Stepping-ray t = caller's t - t_shift. Far origins are moved near
-        // the root first, exactly and with the true direction: over a long
-        // way the stepping direction's tiny substitutes would drift.
-        let mut origin = s.pr.origin;
-        let mut t_shift = 0.0f32;
-        let center = root_min + Vec3::splat(self.root_size * 0.5);
-        if (origin - center).abs().max_element() > 4.0 * self.root_size {
-            let (o, t) = rebase(s.pr.origin, s.pr.dir, root_min, self.root_size)?;
-            origin = o;
-            t_shift = t as f32;
-        }
-        let (near, far) = chord(origin);
-        let (t_near0, t_far0) = (near.max_element(), far.min_element());
-        if !(t_near0 <= t_far0) {
-            return None;
-        }
         let mut w = Walk {
             pos,
             step: pos.map(|p| if p { 1 } else { -1 }),
@@ -631,6 +645,7 @@ impl<'a> Tracer<'a> {
             inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
             slack: 0.0,
         };
+        let cell0 = self.root_size / nf;
         let cells_per_t: [f32; 3] = std::array::from_fn(|k| dir[k] / cell0);
         let mut div = 1.0f32;
         for l in 0..self.depth {
@@ -640,8 +655,40 @@ impl<'a> Tracer<'a> {
             }
             div *= nf;
         }
+        // Stepping-ray t = line's t - t_shift. Far origins are moved near
+        // the root first, exactly and with the true direction: over a long
+        // way the stepping direction's tiny substitutes would drift.
+        let center = self.root_min + Vec3::splat(self.root_size * 0.5);
+        let (origin, t_shift) = if (line.origin - center).abs().max_element() > 4.0 * self.root_size
+        {
+            let (o, t) = rebase(line.origin, line.dir, self.root_min, self.root_size)?;
+            (o, t as f32)
+        } else {
+            (line.origin, 0.0)
+        };
+        self.enter(w, inv, origin, t_shift, line)
+    }
+
+    /// [`Self::start`] from the stepping constants `w` and `inv` (the
+    /// reciprocal of the stepping direction) and an origin near the root.
+    #[inline(always)]
+    fn enter(
+        &self,
+        mut w: Walk,
+        inv: Vec3,
+        origin: Vec3,
+        t_shift: f32,
+        line: &Line,
+    ) -> Option<Start> {
+        let nf = self.n as f32;
+        let root_min = self.root_min;
+        let lo = (root_min - origin) * inv;
+        let hi = (root_min + Vec3::splat(self.root_size) - origin) * inv;
+        if !(lo.min(hi).max_element() <= lo.max(hi).min_element()) {
+            return None;
+        }
         // Root frame.
-        let base0: [f32; 3] = ((root_min - origin) * inv).into();
+        let base0: [f32; 3] = lo.into();
         let lo = |k: usize, b: &[f32; 3], sc: f32| if w.pos[k] { b[k] } else { b[k] + nf * sc };
         let hi = |k: usize, b: &[f32; 3], sc: f32| if w.pos[k] { b[k] + nf * sc } else { b[k] };
         let (mut t_near, mut a_in) = (f32::NEG_INFINITY, 0);
@@ -656,13 +703,75 @@ impl<'a> Tracer<'a> {
             }
         }
         w.slack = (t_shift.abs() + t_far.abs().max(t_near.abs())) * T_SLACK;
-        let tmin = s.tmin - t_shift;
-        let tmax = s.tmax - t_shift;
-        let t_start = t_near.max(tmin - w.slack);
-        let t_end = t_far.min(tmax + w.slack);
-        if !(t_start <= t_end) {
-            return None;
+        let t_start = t_near.max(line.tmin - t_shift - w.slack);
+        let t_end = t_far.min(line.tmax - t_shift + w.slack);
+        (t_start <= t_end).then_some(Start {
+            w,
+            inv,
+            base0,
+            t_near,
+            a_in,
+            t_far,
+            a_out,
+            t_shift,
+            t_start,
+            t_end,
+        })
+    }
+
+    /// [`Self::walk`] with the leaf tests `L`.
+    fn walk_with<const ANY: bool, L: LeafTests>(
+        &self,
+        s: &Setup,
+        early: Early,
+    ) -> Option<(f32, u32, f32, f32)> {
+        let n = self.n;
+        let use_ls = self.accel == Accel::LineSpace;
+        let line = Line {
+            origin: s.pr.origin,
+            dir: s.pr.dir,
+            tmin: s.tmin,
+            tmax: s.tmax,
+        };
+        let mut st = self.start(&line)?;
+        let mut reversed = false;
+        // An exact any hit may visit the cells in either order. A segment
+        // that starts inside the root (a shadow ray leaving a surface) and
+        // leaves it is walked from the root's exit back to its start: from
+        // outside, the first filled shaft usually holds the occluder's near
+        // side, while from the start the walk first crosses every cell of
+        // the surface it leaves. Triangles are still tested with the
+        // caller's ray. The far point is on the caller's line (in double
+        // precision; the origin is near the root, so the product and sum
+        // carry a few ulps of the root size, like any origin there).
+        if ANY
+            && early.t == f32::INFINITY
+            && st.t_shift == 0.0
+            && st.t_start > st.t_near
+            && st.t_end == st.t_far
+        {
+            let t = st.t_far;
+            let back = Line {
+                origin: (line.origin.as_dvec3() + line.dir.as_dvec3() * f64::from(t)).as_vec3(),
+                dir: -line.dir,
+                tmin: t - line.tmax,
+                tmax: t - line.tmin,
+            };
+            st = self.enter(st.w.reversed(), -st.inv, back.origin, 0.0, &back)?;
+            reversed = true;
         }
+        let Start {
+            w,
+            base0,
+            inv: _,
+            t_near,
+            a_in,
+            t_far,
+            a_out,
+            t_shift,
+            t_start,
+            t_end,
+        } = st;
         if use_ls {
             let root = self.shaft_at(&w, 0, &base0, t_near, a_in, t_far, a_out);
             if root.is_some_and(|r| !bit(&self.view.shafts[..self.ws], r)) {
@@ -687,6 +796,9 @@ impl<'a> Tracer<'a> {
         // rays from inside a root box through empty space (a camera inside
         // Sponza), whose lookups may have been empty.
         let skip_start = use_ls && stop_level >= self.depth && t_start > t_near;
+        // Walked back, the segment ends there instead: the same holds for the
+        // children whose exit lies beyond its end.
+        let skip_end = use_ls && reversed;
         // The current frame `f` lives in locals (the ancestors in `stack`):
         // updating it in place in the stack array made each step wait on
         // its own partial stores (store-to-load forwarding fails).
@@ -759,6 +871,7 @@ impl<'a> Tracer<'a> {
                     }
                     if !use_ls
                         || (skip_start && t_in == t_start)
+                        || (skip_end && t_exit >= t_end)
                         || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
                     {
                         if sp + 1 >= stop_level && t_in >= stop_t {

@@ -10,7 +10,9 @@ use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
 
 /// The hit's `t` and barycentrics name the same point, within the ray's
-/// interval: `t` is in units of the caller's direction.
+/// interval: `t` is in units of the caller's direction. The tolerance grows
+/// as the incidence grazes (by 1/cos, up to 1000x): there `t` is
+/// ill-conditioned, e.g. for a ray leaving a surface along its neighbour.
 fn on_triangle(
     v: &linespace::format::AssetView,
     r: &Ray,
@@ -31,7 +33,9 @@ fn on_triangle(
     let scale = r.origin.as_dvec3().length()
         + (r.dir.as_dvec3() * h.t as f64).length()
         + v.header.root_size as f64;
-    h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= 1e-4 * scale
+    let normal = (p(1) - p(0)).cross(p(2) - p(0)).normalize_or_zero();
+    let cos = normal.dot(r.dir.as_dvec3().normalize()).abs().max(1e-3);
+    h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= 1e-4 * scale / cos
 }
 
 /// Runs the suite and asserts agreement; returns the number of rays.
@@ -47,7 +51,8 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
             let reference = brute.closest_hit(r).unwrap();
             let a = !same_hit(ls.closest_hit(r).unwrap(), reference);
             let t = !same_hit(tree.closest_hit(r).unwrap(), reference);
-            let any = ls.any_hit(r).unwrap() != reference.is_some();
+            let any = ls.any_hit(r).unwrap() != reference.is_some()
+                || tree.any_hit(r).unwrap() != reference.is_some();
             // Grazing hits have ill-conditioned t and barycentrics.
             let placed = *kind == "grazing" || on_triangle(&v, r, reference);
             (a, t || !placed, any)
@@ -57,7 +62,7 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     for ((kind, r), (a, t, any)) in rays.iter().zip(&results) {
         if *a || *t || *any {
             failures.push(format!(
-                "{kind}: {r:?}: linespace {:?} tree {:?} brute {:?} any {}",
+                "{kind}: {r:?}: linespace {:?} tree {:?} brute {:?} any {} (closest differs {a}, tree differs or misplaced {t}, any differs {any})",
                 ls.closest_hit(r).unwrap(),
                 tree.closest_hit(r).unwrap(),
                 brute.closest_hit(r).unwrap(),

@@ -218,6 +218,20 @@ pub fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str
         r.tmax = rng.range(0.0, 1.2);
         r.tmin = rng.range(0.0, 0.2) * r.tmax;
         out.push(("segment", r));
+        // Shadow rays: from a surface point to a light outside the root
+        // (walked from the root's exit back) or inside it, the interval
+        // starting a little off the surface.
+        let t = &tris[rng.below(tris.len())];
+        let p = point_on(&mut rng, t);
+        let light = if rng.below(2) == 0 {
+            far(&mut rng)
+        } else {
+            in_box(&mut rng, 0.5)
+        };
+        let mut r = Ray::new(p, light - p);
+        r.tmax = 1.0;
+        r.tmin = [0.0, 1e-6, 1e-4][rng.below(3)];
+        out.push(("to light", r));
     }
     out
 }
