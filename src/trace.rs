@@ -760,20 +760,9 @@ impl<'a> Tracer<'a> {
             st = self.enter(st.w.reversed(), -st.inv, back.origin, 0.0, &back)?;
             reversed = true;
         }
-        let Start {
-            w,
-            base0,
-            inv: _,
-            t_near,
-            a_in,
-            t_far,
-            a_out,
-            t_shift,
-            t_start,
-            t_end,
-        } = st;
+        let (w, t_shift, t_start, t_end) = (st.w, st.t_shift, st.t_start, st.t_end);
         if use_ls {
-            let root = self.shaft_at(&w, 0, &base0, t_near, a_in, t_far, a_out);
+            let root = self.shaft_at(&w, 0, &st.base0, st.t_near, st.a_in, st.t_far, st.a_out);
             if root.is_some_and(|r| !bit(&self.view.shafts[..self.ws], r)) {
                 return None;
             }
@@ -795,7 +784,7 @@ impl<'a> Tracer<'a> {
         // can come from below the root. It also skips the start children of
         // rays from inside a root box through empty space (a camera inside
         // Sponza), whose lookups may have been empty.
-        let skip_start = use_ls && stop_level >= self.depth && t_start > t_near;
+        let skip_start = use_ls && stop_level >= self.depth && t_start > st.t_near;
         // Walked back, the segment ends there instead: the same holds for the
         // children whose exit lies beyond its end.
         let skip_end = use_ls && reversed;
@@ -803,7 +792,7 @@ impl<'a> Tracer<'a> {
         // updating it in place in the stack array made each step wait on
         // its own partial stores (store-to-load forwarding fails).
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
-        let mut f = self.frame(&w, 0, 0, base0, t_start, t_end);
+        let mut f = self.frame(&w, 0, 0, st.base0, t_start, t_end);
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
