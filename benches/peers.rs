@@ -933,7 +933,7 @@ fn main() {
         return;
     }
     let quick = args.iter().any(|a| a == "--quick");
-    // Each mesh is baked at the n, d that traced these rays fastest among
+    // Each mesh is baked at the n, d that traced these rays fastest in total among
     // those tried (README); `--params SCENE=N,D` bakes it at n N, depth D
     // instead, e.g. the thesis's 6, 3.
     let p = |n, depth| Params { n, depth };
