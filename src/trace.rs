@@ -9,6 +9,9 @@
 //! whether the shaft holding that chord contains any geometry; an empty shaft
 //! proves the ray misses everything in the child. (Not asked for the children
 //! that hold the start of a segment starting inside the root: see `walk_with`.)
+//! Exact walks start and end where the line crosses the mesh's bounds
+//! (widened past the position error): a ray that hits a flat mesh steps
+//! straight into the cell it hits, not through the empty cells before it.
 //! An exact any hit needs no order: a segment that leaves the root from
 //! inside (a shadow ray) is walked from the root's exit back to its start,
 //! which meets an occluder's near side before the cells of the surface the
@@ -174,6 +177,10 @@ struct Start {
     t_shift: f32,
     t_start: f32,
     t_end: f32,
+    /// Whether the line's interval starts inside the root, and whether it
+    /// ends beyond the root's exit (before any clipping to the mesh bounds).
+    from_inside: bool,
+    to_exit: bool,
 }
 
 /// A tracer over one asset.
@@ -195,7 +202,17 @@ pub struct Tracer<'a> {
     prefetch: bool,
     /// Per level: lookup margin in patch units (the same for every ray).
     margin: [f32; MAX_DEPTH as usize],
+    /// The mesh's bounds widened by [`BOUNDS_PAD`] root sizes (rounded
+    /// outwards): exact walks start and end where the line crosses them.
+    clip_min: Vec3,
+    clip_max: Vec3,
 }
+
+/// How far the clipping box lies outside the mesh's bounds, in root sizes:
+/// beyond the tracer's position error ([`LOOKUP_ERROR`]) and within the
+/// baker's cell margin, so a walk started on it begins before every cell
+/// the line meets inside the bounds.
+const BOUNDS_PAD: f64 = 1.0 / 131_072.0;
 
 /// Triangle arrays smaller than this stay in cache between rays.
 const PREFETCH_FROM: usize = 1 << 18;
@@ -380,6 +397,7 @@ impl<'a> Tracer<'a> {
         let h = view.header;
         let (nf, root_size) = (h.n as f32, h.root_size);
         let cell0 = root_size / nf;
+        let pad = f64::from(root_size) * BOUNDS_PAD;
         let mut margin = [0.0; MAX_DEPTH as usize];
         let mut div = 1.0f32;
         for m in margin.iter_mut().take(h.depth as usize) {
@@ -399,6 +417,8 @@ impl<'a> Tracer<'a> {
             large_leaves: u64::from(h.leaf_refs) >= LARGE_LEAF * u64::from(h.leaves.max(1)),
             prefetch: std::mem::size_of_val(view.triangles) >= PREFETCH_FROM,
             margin,
+            clip_min: Vec3::from(h.bounds_min.map(|b| widened(b, -pad))),
+            clip_max: Vec3::from(h.bounds_max.map(|b| widened(b, pad))),
         }
     }
 
@@ -626,9 +646,11 @@ impl<'a> Tracer<'a> {
 
     /// Where a walk along `line` starts: the stepping constants, the root's
     /// frame and chord, and the part of the line's interval inside the root;
-    /// `None` if that is empty.
+    /// `None` if that is empty. With `clip`, the interval is cut to the
+    /// mesh's (widened) bounds, which only exact walks may do: early
+    /// answers hang on filled shafts outside them.
     #[inline(always)]
-    fn start(&self, line: &Line) -> Option<Start> {
+    fn start(&self, line: &Line, clip: bool) -> Option<Start> {
         let nf = self.n as f32;
         let mut dir = line.dir;
         for k in 0..3 {
@@ -666,7 +688,7 @@ impl<'a> Tracer<'a> {
         } else {
             (line.origin, 0.0)
         };
-        self.enter(w, inv, origin, t_shift, line)
+        self.enter(w, inv, origin, t_shift, line, clip)
     }
 
     /// [`Self::start`] from the stepping constants `w` and `inv` (the
@@ -679,6 +701,7 @@ impl<'a> Tracer<'a> {
         origin: Vec3,
         t_shift: f32,
         line: &Line,
+        clip: bool,
     ) -> Option<Start> {
         let nf = self.n as f32;
         let root_min = self.root_min;
@@ -703,8 +726,15 @@ impl<'a> Tracer<'a> {
             }
         }
         w.slack = (t_shift.abs() + t_far.abs().max(t_near.abs())) * T_SLACK;
-        let t_start = t_near.max(line.tmin - t_shift - w.slack);
-        let t_end = t_far.min(line.tmax - t_shift + w.slack);
+        let mut t_start = t_near.max(line.tmin - t_shift - w.slack);
+        let mut t_end = t_far.min(line.tmax - t_shift + w.slack);
+        let (from_inside, to_exit) = (t_start > t_near, t_end == t_far);
+        if clip {
+            let lo = (self.clip_min - origin) * inv;
+            let hi = (self.clip_max - origin) * inv;
+            t_start = t_start.max(lo.min(hi).max_element() - w.slack);
+            t_end = t_end.min(lo.max(hi).min_element() + w.slack);
+        }
         (t_start <= t_end).then_some(Start {
             w,
             inv,
@@ -716,6 +746,8 @@ impl<'a> Tracer<'a> {
             t_shift,
             t_start,
             t_end,
+            from_inside,
+            to_exit,
         })
     }
 
@@ -733,7 +765,9 @@ impl<'a> Tracer<'a> {
             tmin: s.tmin,
             tmax: s.tmax,
         };
-        let mut st = self.start(&line)?;
+        let exact =
+            early.t == f32::INFINITY && early.root_solid.is_none() && early.level >= self.depth;
+        let mut st = self.start(&line, exact)?;
         let mut reversed = false;
         // An exact any hit may visit the cells in either order. A segment
         // that starts inside the root (a shadow ray leaving a surface) and
@@ -744,12 +778,7 @@ impl<'a> Tracer<'a> {
         // caller's ray. The far point is on the caller's line (in double
         // precision; the origin is near the root, so the product and sum
         // carry a few ulps of the root size, like any origin there).
-        if ANY
-            && early.t == f32::INFINITY
-            && st.t_shift == 0.0
-            && st.t_start > st.t_near
-            && st.t_end == st.t_far
-        {
+        if ANY && exact && st.t_shift == 0.0 && st.from_inside && st.to_exit {
             let t = st.t_far;
             let back = Line {
                 origin: (line.origin.as_dvec3() + line.dir.as_dvec3() * f64::from(t)).as_vec3(),
@@ -757,7 +786,7 @@ impl<'a> Tracer<'a> {
                 tmin: t - line.tmax,
                 tmax: t - line.tmin,
             };
-            st = self.enter(st.w.reversed(), -st.inv, back.origin, 0.0, &back)?;
+            st = self.enter(st.w.reversed(), -st.inv, back.origin, 0.0, &back, exact)?;
             reversed = true;
         }
         let (w, t_shift, t_start, t_end) = (st.w, st.t_shift, st.t_start, st.t_end);
@@ -784,7 +813,7 @@ impl<'a> Tracer<'a> {
         // can come from below the root. It also skips the start children of
         // rays from inside a root box through empty space (a camera inside
         // Sponza), whose lookups may have been empty.
-        let skip_start = use_ls && stop_level >= self.depth && t_start > st.t_near;
+        let skip_start = use_ls && stop_level >= self.depth && st.from_inside;
         // Walked back, the segment ends there instead: the same holds for the
         // children whose exit lies beyond its end.
         let skip_end = use_ls && reversed;
@@ -997,3 +1026,17 @@ fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Ve
 
 /// Smallest direction component used for stepping (relative to the largest, 1..2).
 pub(crate) const TINY: f32 = 7.888_609e-31; // 2^-100
+
+/// `b` moved by `by` (in f64), rounded away from `b`: a bound that stays
+/// outside the box it widens.
+fn widened(b: f32, by: f64) -> f32 {
+    let want = f64::from(b) + by;
+    let mut x = want as f32;
+    if by < 0.0 && f64::from(x) > want {
+        x = x.next_down();
+    }
+    if by > 0.0 && f64::from(x) < want {
+        x = x.next_up();
+    }
+    x
+}

@@ -1,6 +1,6 @@
 //! Deep checks of an opened asset, beyond what `open` guarantees: the archive
 //! checksum, every line-space bit recomputed, every leaf triangle overlapping
-//! its cell. `lsbake verify` and the tests run them.
+//! its cell and inside the bounds (exact walks are clipped to them). `lsbake verify` and the tests run them.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -58,6 +58,10 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     let cell = h.root_size as f64 / (n as f64).powi(h.depth as i32);
     let root_min = DVec3::from(h.root_min.map(f64::from));
     let half = DVec3::splat(cell * 0.5 + h.root_size as f64 * CELL_MARGIN);
+    let (lo, hi) = (
+        glam::Vec3::from(h.bounds_min),
+        glam::Vec3::from(h.bounds_max),
+    );
     leaf_coords
         .par_iter()
         .enumerate()
@@ -76,6 +80,11 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
                 if !triangle_is_valid(p) {
                     return Err(format!(
                         "leaf {leaf} lists triangle {t}, which is degenerate or not finite"
+                    ));
+                }
+                if !p.iter().all(|x| x.cmpge(lo).all() && x.cmple(hi).all()) {
+                    return Err(format!(
+                        "leaf {leaf} lists triangle {t}, which lies outside the bounds"
                     ));
                 }
                 if !tri_box_overlap(center, half, p.map(|x| x.as_dvec3())) {

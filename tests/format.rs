@@ -47,6 +47,18 @@ fn round_trip_is_byte_identical() {
     assert_eq!(names, vec!["a.lsb"]);
 }
 
+/// Exact walks are clipped to the header's bounds, so `verify` checks that
+/// every listed triangle lies inside them.
+#[test]
+fn bounds_that_cut_off_a_triangle_fail_verify() {
+    let asset = Asset::from_bytes(&small_asset_bytes()).unwrap();
+    let mut header = asset.header;
+    header.bounds_max[0] = header.bounds_max[0].next_down();
+    let cut = Asset::from_bytes(&format::write_bytes(header, &asset.to_data()).unwrap()).unwrap();
+    let e = linespace::verify::verify(&cut).unwrap_err();
+    assert!(e.contains("outside the bounds"), "{e}");
+}
+
 #[test]
 fn every_truncation_is_an_error() {
     let bytes = small_asset_bytes();
