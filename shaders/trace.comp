@@ -1,9 +1,11 @@
 // The GPU backend's one kernel: the CPU's exact traversal (src/trace.rs,
 // src/tlas.rs, src/render/world.rs, src/render/mod.rs) ported operation for
 // operation, so that both backends give the same hits from the same bytes.
-// One difference: the CPU walks an exact any hit that leaves the root from
-// inside from the root's exit back; this kernel walks it forwards. The
-// answer is the same (the same triangle tests), only the work differs.
+// Two differences: the CPU cuts an exact walk to the mesh's (widened)
+// bounds, and walks an exact any hit that leaves the root from inside from
+// the root's exit back; this kernel walks the root's whole chord forwards.
+// The answer is the same (no triangle reaches outside the bounds, and the
+// triangle tests are the same), only the work differs.
 //
 // Parity rules: every float expression whose rounding matters is `precise`
 // (no fused multiply-add the CPU does not do); divisions and square roots,
