@@ -165,9 +165,10 @@ struct Line {
     tmax: f32,
 }
 
-/// See [`Tracer::start`].
+/// See [`Tracer::start`] (the stepping constants stay in the caller's
+/// [`Walk`]: they are a few hundred bytes, and moving them cost two copies a
+/// ray).
 struct Start {
-    w: Walk,
     inv: Vec3,
     base0: [f32; 3],
     t_near: f32,
@@ -379,15 +380,14 @@ struct Walk {
 }
 
 impl Walk {
-    /// The constants of the opposite direction: these negated, exactly
-    /// (`slack` is the entry's).
-    fn reversed(&self) -> Walk {
-        Walk {
-            pos: self.pos.map(|p| !p),
-            step: self.step.map(|s| -s),
-            scale: self.scale.map(|l| l.map(|x| -x)),
-            inv_scale: self.inv_scale.map(|l| l.map(|x| -x)),
-            slack: 0.0,
+    /// Turns these into the constants of the opposite direction: negated,
+    /// exactly (`slack` is the entry's).
+    fn reverse(&mut self, depth: usize) {
+        self.pos = self.pos.map(|p| !p);
+        self.step = self.step.map(|s| -s);
+        for l in 0..depth {
+            self.scale[l] = self.scale[l].map(|x| -x);
+            self.inv_scale[l] = self.inv_scale[l].map(|x| -x);
         }
     }
 }
@@ -644,13 +644,13 @@ impl<'a> Tracer<'a> {
         }
     }
 
-    /// Where a walk along `line` starts: the stepping constants, the root's
-    /// frame and chord, and the part of the line's interval inside the root;
-    /// `None` if that is empty. With `clip`, the interval is cut to the
+    /// Where a walk along `line` starts: the stepping constants (into `w`),
+    /// the root's frame and chord, and the part of the line's interval
+    /// inside the root; `None` if that is empty. With `clip`, the interval is cut to the
     /// mesh's (widened) bounds, which only exact walks may do: early
     /// answers hang on filled shafts outside them.
     #[inline(always)]
-    fn start(&self, line: &Line, clip: bool) -> Option<Start> {
+    fn start(&self, w: &mut Walk, line: &Line, clip: bool) -> Option<Start> {
         let nf = self.n as f32;
         let mut dir = line.dir;
         for k in 0..3 {
@@ -660,13 +660,8 @@ impl<'a> Tracer<'a> {
         }
         let inv = dir.recip();
         let pos = [dir.x > 0.0, dir.y > 0.0, dir.z > 0.0];
-        let mut w = Walk {
-            pos,
-            step: pos.map(|p| if p { 1 } else { -1 }),
-            scale: [[0.0; 3]; MAX_DEPTH as usize],
-            inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
-            slack: 0.0,
-        };
+        w.pos = pos;
+        w.step = pos.map(|p| if p { 1 } else { -1 });
         let cell0 = self.root_size / nf;
         let cells_per_t: [f32; 3] = std::array::from_fn(|k| dir[k] / cell0);
         let mut div = 1.0f32;
@@ -691,12 +686,13 @@ impl<'a> Tracer<'a> {
         self.enter(w, inv, origin, t_shift, line, clip)
     }
 
-    /// [`Self::start`] from the stepping constants `w` and `inv` (the
-    /// reciprocal of the stepping direction) and an origin near the root.
+    /// [`Self::start`] from the stepping constants `w` (their `slack` is set
+    /// here) and `inv` (the reciprocal of the stepping direction) and an
+    /// origin near the root.
     #[inline(always)]
     fn enter(
         &self,
-        mut w: Walk,
+        w: &mut Walk,
         inv: Vec3,
         origin: Vec3,
         t_shift: f32,
@@ -736,7 +732,6 @@ impl<'a> Tracer<'a> {
             t_end = t_end.min(lo.max(hi).min_element() + w.slack);
         }
         (t_start <= t_end).then_some(Start {
-            w,
             inv,
             base0,
             t_near,
@@ -767,7 +762,14 @@ impl<'a> Tracer<'a> {
         };
         let exact =
             early.t == f32::INFINITY && early.root_solid.is_none() && early.level >= self.depth;
-        let mut st = self.start(&line, exact)?;
+        let mut w = Walk {
+            pos: [false; 3],
+            step: [0; 3],
+            scale: [[0.0; 3]; MAX_DEPTH as usize],
+            inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
+            slack: 0.0,
+        };
+        let mut st = self.start(&mut w, &line, exact)?;
         let mut reversed = false;
         // An exact any hit may visit the cells in either order. A segment
         // that starts inside the root (a shadow ray leaving a surface) and
@@ -786,12 +788,14 @@ impl<'a> Tracer<'a> {
                 tmin: t - line.tmax,
                 tmax: t - line.tmin,
             };
-            st = self.enter(st.w.reversed(), -st.inv, back.origin, 0.0, &back, exact)?;
+            w.reverse(self.depth);
+            st = self.enter(&mut w, -st.inv, back.origin, 0.0, &back, exact)?;
             reversed = true;
         }
-        let (w, t_shift, t_start, t_end) = (st.w, st.t_shift, st.t_start, st.t_end);
+        let w = &w;
+        let (t_shift, t_start, t_end) = (st.t_shift, st.t_start, st.t_end);
         if use_ls {
-            let root = self.shaft_at(&w, 0, &st.base0, st.t_near, st.a_in, st.t_far, st.a_out);
+            let root = self.shaft_at(w, 0, &st.base0, st.t_near, st.a_in, st.t_far, st.a_out);
             if root.is_some_and(|r| !bit(&self.view.shafts[..self.ws], r)) {
                 return None;
             }
@@ -821,7 +825,7 @@ impl<'a> Tracer<'a> {
         // updating it in place in the stack array made each step wait on
         // its own partial stores (store-to-load forwarding fails).
         let mut stack = [Frame::default(); MAX_DEPTH as usize];
-        let mut f = self.frame(&w, 0, 0, st.base0, t_start, t_end);
+        let mut f = self.frame(w, 0, 0, st.base0, t_start, t_end);
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
@@ -890,7 +894,7 @@ impl<'a> Tracer<'a> {
                     if !use_ls
                         || (skip_start && t_in == t_start)
                         || (skip_end && t_exit >= t_end)
-                        || self.shaft_filled(&w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
+                        || self.shaft_filled(w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
                     {
                         if sp + 1 >= stop_level && t_in >= stop_t {
                             return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));
@@ -898,7 +902,7 @@ impl<'a> Tracer<'a> {
                         let t_end = t_exit.min(f.t_end);
                         stack[sp] = f;
                         sp += 1;
-                        f = self.frame(&w, sp, child, cbase, t_in, t_end);
+                        f = self.frame(w, sp, child, cbase, t_in, t_end);
                         pushed = true;
                     }
                 }
