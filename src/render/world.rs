@@ -240,15 +240,16 @@ impl<'a> World<'a> {
         self.global.as_ref()
     }
 
-    fn tracer(&self, instance: usize, accel: Accel) -> Tracer<'_> {
+    /// Instance `instance`'s tracer: the stored one, borrowed (it is a few
+    /// hundred bytes, and this runs per instance a ray visits), unless
+    /// solid shafts or another `accel` need a modified copy.
+    #[inline(always)]
+    fn tracer(&self, instance: usize, accel: Accel) -> Cow<'_, Tracer<'_>> {
         let asset = self.scene.instances[instance].asset as usize;
-        let t = match accel {
-            Accel::LineSpace => self.tracers[asset],
-            _ => Tracer::new(self.scene.assets[asset].asset.view(), accel),
-        };
-        match &self.solid {
-            Some(s) => t.with_solid(&s[asset]),
-            None => t,
+        match (accel, &self.solid) {
+            (Accel::LineSpace, None) => Cow::Borrowed(&self.tracers[asset]),
+            (Accel::LineSpace, Some(s)) => Cow::Owned(self.tracers[asset].with_solid(&s[asset])),
+            _ => Cow::Owned(Tracer::new(self.scene.assets[asset].asset.view(), accel)),
         }
     }
 
