@@ -27,6 +27,8 @@
 //! [`LOOKUP_ERROR`] to a patch border are answered "filled", and every `t`
 //! bound used to prune or stop is widened by a relative slack.
 
+use std::mem::MaybeUninit;
+
 use glam::Vec3;
 
 use crate::format::{AssetView, MAX_DEPTH};
@@ -237,7 +239,7 @@ impl Early<'_> {
 }
 
 /// One level of the walk: the node, its DDA state and the ray interval left.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy)]
 struct Frame {
     node: u32,
     /// `t` at the node's low boundary per axis.
@@ -823,8 +825,10 @@ impl<'a> Tracer<'a> {
         let skip_end = use_ls && reversed;
         // The current frame `f` lives in locals (the ancestors in `stack`):
         // updating it in place in the stack array made each step wait on
-        // its own partial stores (store-to-load forwarding fails).
-        let mut stack = [Frame::default(); MAX_DEPTH as usize];
+        // its own partial stores (store-to-load forwarding fails). It is
+        // left uninitialised: zeroing its 384 bytes cost a call per ray, and
+        // only slots below `sp`, each written by its push, are ever read.
+        let mut stack = [const { MaybeUninit::<Frame>::uninit() }; MAX_DEPTH as usize];
         let mut f = self.frame(w, 0, 0, st.base0, t_start, t_end);
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
@@ -900,7 +904,7 @@ impl<'a> Tracer<'a> {
                             return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));
                         }
                         let t_end = t_exit.min(f.t_end);
-                        stack[sp] = f;
+                        stack[sp].write(f);
                         sp += 1;
                         f = self.frame(w, sp, child, cbase, t_in, t_end);
                         pushed = true;
@@ -914,7 +918,8 @@ impl<'a> Tracer<'a> {
                         return best;
                     }
                     sp -= 1;
-                    f = stack[sp];
+                    // SAFETY: slot `sp` was written when `sp` last passed it.
+                    f = unsafe { stack[sp].assume_init() };
                     if f.idx.iter().all(|&i| (i as u32) < n) && f.t_cur <= f.t_end {
                         break;
                     }
