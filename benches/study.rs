@@ -1112,37 +1112,67 @@ fn dynamic_ron(info: &MeshInfo, mesh: &Path) -> String {
     )
 }
 
-/// Renders every frame of `scene` (update, then render) and gives its row
-/// of the dynamic table.
-fn dynamic_row(label: &str, triangles: String, scene: &Scene) -> String {
-    let frames = scene.frames.max(1);
-    progress(format!("dynamic: {label}, {frames} frames"));
+/// Seconds spent updating and rendering every frame of `scene`, rays
+/// traced and pixels reused, rendered as a [`render::Sequence`].
+fn dynamic_run(scene: &Scene, reuse: bool) -> (f64, f64, u64, u64) {
     let mut world =
         World::new(scene, Mode::Local, TlasKind::Bvh, 0.0, None).expect("placing the instances");
-    let (mut update, mut rend, mut rays) = (0.0, 0.0, 0u64);
-    for k in 0..frames {
+    let mut seq = render::Sequence::new(reuse);
+    let (mut update, mut rend, mut rays, mut reused) = (0.0, 0.0, 0u64, 0u64);
+    for k in 0..scene.frames.max(1) {
         let t = Instant::now();
         if k > 0 {
             world.update(k as f64, None).expect("moving the instances");
         }
         update += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let f = render::render(&world, &scene.camera, Shadow::Exact).expect("rendering");
+        let f = seq
+            .render(&world, &scene.camera, Shadow::Exact)
+            .expect("rendering");
         rend += t.elapsed().as_secs_f64();
         rays += f.primary_rays + f.shadow_rays;
+        reused += f.reused_pixels;
     }
-    let total = update + rend;
+    (update, rend, rays, reused)
+}
+
+/// Renders every frame of `scene` (update, then render) tracing every
+/// pixel, then reusing what the frame before saw, and gives its row of the
+/// dynamic table.
+fn dynamic_row(label: &str, triangles: String, scene: &Scene) -> String {
+    let frames = scene.frames.max(1);
+    progress(format!("dynamic: {label}, {frames} frames"));
+    // Two alternating runs of each; the faster of the two counts.
+    let best = |a: (f64, f64, u64, u64), b: (f64, f64, u64, u64)| {
+        if a.0 + a.1 <= b.0 + b.1 {
+            a
+        } else {
+            b
+        }
+    };
+    let runs: Vec<_> = [false, true, false, true]
+        .into_iter()
+        .map(|reuse| dynamic_run(scene, reuse))
+        .collect();
+    let (update, rend, rays, _) = best(runs[0], runs[2]);
+    let (update_r, rend_r, _, reused) = best(runs[1], runs[3]);
+    let (total, total_r) = (update + rend, update_r + rend_r);
     let share = update / total;
+    let share_r = update_r / total_r;
+    let pixels = u64::from(scene.camera.width * scene.camera.height) * u64::from(frames);
     format!(
-        "| {label} | {triangles} | {} | {} | {frames} | **{:.2}** | {:.1} | {:.1} | {:.4} | {:.4}% | {} | {:.2} |",
+        "| {label} | {triangles} | {} | {} | {frames} | **{:.2}** | **{:.2}** | {:.1}% | {:.1} / {:.1} | {:.4} | {:.3}% / {:.3}% | {} | {:.2} |",
         scene.instances.len(),
         scene.lights.len(),
         frames as f64 / total,
+        frames as f64 / total_r,
+        reused as f64 / pixels as f64 * 100.0,
         total / frames as f64 * 1e3,
-        rend / frames as f64 * 1e3,
+        total_r / frames as f64 * 1e3,
         update / (frames - 1).max(1) as f64 * 1e3,
         share * 100.0,
-        if share < 0.01 { "yes" } else { "**no**" },
+        share_r * 100.0,
+        if share_r.max(share) < 0.01 { "yes" } else { "**no**" },
         rays as f64 / rend / 1e6
     )
 }
@@ -1158,7 +1188,11 @@ fn dynamic(quick: bool) {
          instances rotating about x, a red one translating along x, a blue one static, one \
          point light, 60 frames. The generated ones (no floor, 30 frames, two lights): 8 white \
          instances rotating about x (Velocity(axis: (1,0,0), degrees: 3)), one red translating \
-         along x, one blue static.{}\n",
+         along x, one blue static. Each scene runs four times, alternating: every pixel traced \
+         (`lsrender --no-reuse`), then reusing from the frame before every pixel whose camera \
+         and shadow rays no moving instance's box can meet (`lsrender`'s default; the same \
+         images, bit for bit); the faster run of each kind counts. Mrays/s: of the run that \
+         traces every pixel.{}\n",
         rayon::current_num_threads(),
         if quick {
             " (`--quick` changes nothing here.)"
@@ -1166,8 +1200,8 @@ fn dynamic(quick: bool) {
             ""
         }
     ));
-    r.line("| scene | triangles per instance | instances | lights | frames | FPS | mean frame ms | mean render ms | mean update ms | update / frame | < 1%? | Mrays/s |");
-    r.line("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    r.line("| scene | triangles per instance | instances | lights | frames | FPS, every pixel traced | FPS, reuse | pixels reused | mean frame ms (traced / reuse) | mean update ms | update / frame (traced / reuse) | < 1%? | Mrays/s |");
+    r.line("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for file in ["scenes/dynamic-bunnies.ron", "scenes/dynamic-dragons.ron"] {
         let scene = load(&repo(file));
         let triangles = scene

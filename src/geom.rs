@@ -302,7 +302,6 @@ pub fn tri_box_overlap(center: DVec3, half: DVec3, tri: [DVec3; 3]) -> bool {
     true
 }
 
-/// Whether a triangle is usable: finite coordinates and non-zero area.
 /// The eight corners of the box `[lo, hi]`.
 pub(crate) fn corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
     std::array::from_fn(|c| {
@@ -314,6 +313,7 @@ pub(crate) fn corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
     })
 }
 
+/// Whether a triangle is usable: finite coordinates and non-zero area.
 pub fn triangle_is_valid(v: [Vec3; 3]) -> bool {
     if !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite()) {
         return false;

@@ -563,3 +563,42 @@ fn vulkan_stats_report_the_device_and_its_memory() {
     assert!(m["image_bytes"].as_u64().unwrap() >= 32 * 24 * 16);
     assert!(m["allocated_bytes"].as_u64().unwrap() >= m["asset_bytes"].as_u64().unwrap());
 }
+
+/// `lsrender --frames`: frames after the first reuse what nothing moving can
+/// reach (all of a static scene), `--no-reuse` traces every pixel, and the
+/// images are the same bytes.
+#[test]
+fn frames_reuse_pixels_unless_told_not_to() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let cache = dir.path().to_str().unwrap().to_string();
+    let render = |name: &str, extra: &[&str]| {
+        let stats = dir.path().join(format!("{name}.json"));
+        let out = dir.path().join(format!("{name}.png"));
+        let mut args: Vec<String> = [scene, "--frames", "3", "--width", "32", "--height", "24"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        args.extend(["--cache-dir".into(), cache.clone(), "-q".into()]);
+        args.extend(["-o".into(), out.to_str().unwrap().into()]);
+        args.extend(["--stats-json".into(), stats.to_str().unwrap().into()]);
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = Command::new(LSRENDER).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        let reused: Vec<u64> = (j["frames"].as_array().unwrap().iter())
+            .map(|f| f["reused_pixels"].as_u64().unwrap())
+            .collect();
+        let images: Vec<Vec<u8>> = (0..3)
+            .map(|k| std::fs::read(dir.path().join(format!("{name}-{k:04}.png"))).unwrap())
+            .collect();
+        (j["reuse"].as_bool().unwrap(), reused, images)
+    };
+    let (on, reused, images) = render("reuse", &[]);
+    assert!(on);
+    assert_eq!(reused, [0, 32 * 24, 32 * 24], "a static scene: all reused");
+    let (off, traced, fresh) = render("fresh", &["--no-reuse"]);
+    assert!(!off);
+    assert_eq!(traced, [0, 0, 0]);
+    assert_eq!(images, fresh);
+}

@@ -302,14 +302,7 @@ fn gpu_ray_queries_match_the_cpu() {
             assert_eq!(cpu, *h, "{name}: closest hit of {r:?}");
         }
         assert!(hit_count > rays.len() / 4, "{name}: only {hit_count} hits");
-        for shadow in [
-            Shadow::Exact,
-            Shadow::Shaft {
-                level: 1,
-                near: 1.0,
-            },
-            Shadow::Solid { near: 0.5 },
-        ] {
+        for shadow in common::shadow_modes() {
             let (occ, _) = g.trace(&rays, Some(shadow)).unwrap();
             for (r, h) in rays.iter().zip(&occ) {
                 let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));

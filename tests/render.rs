@@ -114,6 +114,55 @@ fn assert_same(a: &Frame, b: &Frame, what: &str) {
     assert_eq!(d, FrameDiff::default(), "{what}: pixels differ");
 }
 
+/// A sequence that copies the pixels no moving instance can reach renders
+/// every frame of both dynamic scenes exactly as a fresh render does (in
+/// every shadow mode), and copies a good part of each frame after the first.
+#[test]
+fn reused_pixels_equal_a_fresh_render_in_every_frame() {
+    let files = ["dynamic-bunnies.ron", "dynamic-dragons.ron"]
+        .map(|f| Path::new(ROOT).join("scenes").join(f));
+    for f in files {
+        if !common::scene_available(&f) {
+            continue;
+        }
+        let scene = load_sized(&f, 64, 48);
+        for shadow in common::shadow_modes() {
+            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+            world.prepare(shadow);
+            let mut seq = render::Sequence::new(true);
+            let (mut reused, mut pixels) = (0, 0);
+            for k in 0..scene.frames {
+                if k > 0 {
+                    world.update(k as f64, None).unwrap();
+                }
+                let fresh = render::render(&world, &scene.camera, shadow).unwrap();
+                let got = seq.render(&world, &scene.camera, shadow).unwrap();
+                let what = format!("{} frame {k} {shadow}", f.display());
+                assert_same(got, &fresh, &what);
+                let px = u64::from(got.width * got.height);
+                if k == 0 {
+                    assert_eq!(got.reused_pixels, 0, "{what}");
+                } else {
+                    assert!(got.reused_pixels < px, "{what}: something moves");
+                    reused += got.reused_pixels;
+                    pixels += px;
+                }
+                assert_eq!(got.primary_rays + got.reused_pixels, px, "{what}");
+                assert_eq!(
+                    got.shadow_rays + got.reused_shadow_rays,
+                    fresh.shadow_rays,
+                    "{what}"
+                );
+            }
+            assert!(
+                reused * 3 > pixels,
+                "{}: {reused} of {pixels} pixels reused",
+                f.display()
+            );
+        }
+    }
+}
+
 #[test]
 fn local_and_brute_agree_per_pixel_and_global_nearly() {
     let dir = tempfile::tempdir().unwrap();

@@ -101,6 +101,12 @@ struct RenderArgs {
     /// Render without writing images (for benchmarks).
     #[arg(long)]
     no_output: bool,
+    /// Trace every pixel of every frame. By default a frame after the first
+    /// copies from the one before the pixels whose camera and shadow rays no
+    /// moving instance can meet (the same image, bit for bit; CPU, --accel
+    /// local with the BVH).
+    #[arg(long)]
+    no_reuse: bool,
     /// No progress display and no summary.
     #[arg(short, long)]
     quiet: bool,
@@ -394,6 +400,8 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     };
     let mut per_frame = Vec::new();
     let (mut render_total, mut rays_total, mut gpu_total) = (0.0, 0u64, 0.0);
+    let mut reused_total = 0u64;
+    let mut sequence = render::Sequence::new(!a.no_reuse);
     for k in 0..frames {
         let t = Instant::now();
         let mut rebake_s = 0.0;
@@ -409,18 +417,21 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         }
         let update_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
+        let gpu_frame;
         let (frame, gpu_s) = match &mut gpu {
             Some(g) => {
                 let f = g.render(&scene.camera, a.shadows)?;
-                (f.frame, Some(f.gpu_seconds))
+                gpu_frame = f.frame;
+                (&gpu_frame, Some(f.gpu_seconds))
             }
-            None => (render::render(&world, &scene.camera, a.shadows)?, None),
+            None => (sequence.render(&world, &scene.camera, a.shadows)?, None),
         };
         let render_s = t.elapsed().as_secs_f64();
         gpu_total += gpu_s.unwrap_or(0.0);
         let rays = frame.primary_rays + frame.shadow_rays;
         render_total += render_s;
         rays_total += rays;
+        reused_total += frame.reused_pixels;
         if !a.no_output {
             frame.save(&frame_path(&output, k, frames))?;
         }
@@ -432,8 +443,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "gpu_seconds": gpu_s,
             "primary_rays": frame.primary_rays,
             "shadow_rays": frame.shadow_rays,
+            "reused_pixels": frame.reused_pixels,
             "mrays_per_second": rays as f64 / render_s / 1e6,
-            "shadowed_fraction": shadowed_fraction(&frame),
+            "shadowed_fraction": shadowed_fraction(frame),
         }));
         bar.inc(1);
     }
@@ -512,6 +524,8 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         }),
         "frames": per_frame,
         "render_seconds": render_total,
+        "reuse": !a.no_reuse && gpu.is_none() && mode == Mode::Local && a.scene_args.tlas_kind() == TlasKind::Bvh,
+        "reused_fraction": reused_total as f64 / (u64::from(w) * u64::from(h) * u64::from(frames)).max(1) as f64,
         "frames_per_second": frames as f64 / frame_s,
         "mrays_per_second": rays_total as f64 / render_total / 1e6,
         "memory": {
@@ -543,8 +557,10 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// Blocked shadow rays over all shadow rays, reused pixels' included.
 fn shadowed_fraction(f: &Frame) -> f64 {
-    f.shadowed.iter().filter(|&&s| s).count() as f64 / f.shadow_rays.max(1) as f64
+    let rays = f.shadow_rays + f.reused_shadow_rays;
+    f.shadowed.iter().filter(|&&s| s).count() as f64 / rays.max(1) as f64
 }
 
 fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) {
@@ -576,11 +592,19 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
         f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3, f(&i["solid_shafts"]) * 1e3
     );
     println!(
-        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads",
+        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads{}",
         f(&s["render_seconds"]) * 1e3,
         f(&s["frames_per_second"]),
         f(&s["mrays_per_second"]),
-        s["threads"]
+        s["threads"],
+        if s["reuse"].as_bool() == Some(true) && frames > 1 {
+            format!(
+                ", {:.1}% of pixels reused from the frame before",
+                f(&s["reused_fraction"]) * 100.0
+            )
+        } else {
+            String::new()
+        }
     );
     println!(
         "  memory      peak RSS {}, heap after init {}, heap peak {}, asset files {}, top level {}, {} B per instance",

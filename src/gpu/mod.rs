@@ -454,6 +454,8 @@ impl GpuScene {
                 shadowed: shadow_words.iter().map(|&s| s == SHADOW_BLOCKED).collect(),
                 primary_rays: px,
                 shadow_rays: shadow_words.iter().filter(|&&s| s != SHADOW_NONE).count() as u64,
+                reused_pixels: 0,
+                reused_shadow_rays: 0,
             },
             gpu_seconds,
         })

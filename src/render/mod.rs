@@ -13,8 +13,9 @@ use glam::{DAffine3, Vec3};
 use rayon::prelude::*;
 
 use crate::scene::{Camera, Light};
+use crate::tlas::{Aabb, Tlas, TlasKind};
 use crate::trace::Shadow;
-use world::{SceneHit, World};
+use world::{Instances, Mode, SceneHit, World};
 
 /// One rendered frame, with what each pixel saw (for tests and reports).
 pub struct Frame {
@@ -27,8 +28,13 @@ pub struct Frame {
     /// Per pixel and light (`pixel * lights + light`): a shadow ray was
     /// traced and found the light blocked.
     pub shadowed: Vec<bool>,
+    /// Camera and shadow rays traced (not those of reused pixels).
     pub primary_rays: u64,
     pub shadow_rays: u64,
+    /// Pixels whose hit was copied from the frame before (see
+    /// [`Sequence`]), and shadow decisions copied with them.
+    pub reused_pixels: u64,
+    pub reused_shadow_rays: u64,
 }
 
 /// Camera ray directions (not normalised). The GPU backend makes the same
@@ -131,18 +137,115 @@ impl World<'_> {
 
 /// Renders one frame of `world` as seen by `camera`.
 pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
+    Ok(trace(world, camera, shadow, None)?.frame)
+}
+
+/// The frames of an animation of one world seen by one camera, each
+/// rendered after the last. With `reuse`, a frame takes from the one
+/// before what no moving instance can have changed: a pixel's hit where
+/// no moving instance's box (last frame's or this one's) is on its camera
+/// ray (its screen rectangle misses the pixel, or the top level's own slab
+/// test the box), else, where that hit was on a static instance, it traces
+/// only the moving instances, up to the hit; a shadow decision of the same
+/// lit point where no moving box is on the shadow ray, else, where the
+/// light was reached, it traces only the moving instances. Static
+/// instances answer every ray as they did, and ties go to the lower
+/// instance either way, so each frame is the one [`render`] makes, bit for
+/// bit. Local mode with the BVH only (the mode whose rectangles decide
+/// which instances a camera ray visits); the camera, lights and shadow
+/// mode must stay the same (a change turns reuse off for that frame).
+pub struct Sequence {
+    reuse: bool,
+    last: Option<Kept>,
+}
+
+/// A frame and what the next one needs to reuse its pixels.
+struct Kept {
+    frame: Frame,
+    camera: Camera,
+    shadow: Shadow,
+    /// Per pixel with a hit: see [`Lit`].
+    lit: Vec<Lit>,
+    moving: Vec<Moving>,
+}
+
+/// A moving instance's box and screen rectangle in one frame.
+struct Moving {
+    id: u32,
+    bounds: Aabb,
+    rect: Option<[u32; 4]>,
+}
+
+/// What a frame reuses of the one before: what moved can only have
+/// changed the rays that meet a moving instance's box, then or now.
+struct Reuse<'a> {
+    prev: &'a Kept,
+    /// The moving instances' rectangles, then and now.
+    rects: Vec<[u32; 4]>,
+    /// A top level over their boxes, then and now.
+    blockers: Tlas,
+    /// The moving instances now.
+    now: Instances,
+}
+
+impl Sequence {
+    pub fn new(reuse: bool) -> Sequence {
+        Sequence { reuse, last: None }
+    }
+
+    /// Renders `world` at its current frame; the frame stays here until
+    /// the next call.
+    pub fn render(&mut self, world: &World, camera: &Camera, shadow: Shadow) -> Result<&Frame> {
+        let prev = self.last.take().filter(|k| {
+            self.reuse && k.camera == *camera && k.shadow == shadow && world.mode == Mode::Local
+        });
+        let kept = trace(world, camera, shadow, prev.as_ref())?;
+        Ok(&self.last.insert(kept).frame)
+    }
+}
+
+/// Where a hit pixel's shadow rays start, the normal that lights it, and
+/// the hit's distance along the camera ray.
+#[derive(Clone, Copy, Default)]
+struct Lit {
+    origin: Vec3,
+    normal: Vec3,
+    t: f32,
+}
+
+/// The ray from `origin` towards `light` (direction, `tmax`) and the
+/// light arriving there; `None` beyond a point light's range.
+fn towards(light: &Light, origin: Vec3) -> Option<(Vec3, f32, Vec3)> {
+    match *light {
+        Light::Point {
+            position,
+            power,
+            range,
+        } => {
+            let l = position - origin;
+            let d2 = l.length_squared();
+            (d2 <= range * range).then(|| (l, 1.0, power / d2))
+        }
+        Light::Directional { towards, radiance } => Some((towards, f32::INFINITY, radiance)),
+    }
+}
+
+/// Renders a frame, copying from `prev` (the frame before, same camera,
+/// lights and shadow mode) what [`Sequence`] allows.
+fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) -> Result<Kept> {
     let scene = world.scene();
     let cam = Pinhole::new(camera);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let nl = scene.lights.len();
     let mut color = vec![Vec3::ZERO; w * h];
     let mut hits = vec![None; w * h];
+    let mut lit = vec![Lit::default(); w * h];
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
     let mut shadowed = vec![false; w * h * nl.max(1)];
     // Camera rays go to the few boxes their pixels' rectangles name (local
     // mode with the BVH; the list stays the thesis's method as it was).
-    let culling = (world.mode == world::Mode::Local
+    let culling = (world.mode == Mode::Local
         && world.tlas.kind() == crate::tlas::TlasKind::Bvh
         && w > 0
         && h > 0)
@@ -151,66 +254,163 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
             let rects = screen::rects(&cam, &boxes, w as u32, h as u32);
             (boxes, rects)
         });
+    let moving: Vec<Moving> = culling
+        .as_ref()
+        .map(|(boxes, rects)| {
+            (scene.instances.iter().enumerate())
+                .filter(|(_, inst)| inst.motion.is_some())
+                .map(|(i, _)| Moving {
+                    id: i as u32,
+                    bounds: boxes[i],
+                    rect: rects[i],
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let reuse = prev.filter(|_| culling.is_some()).map(|p| {
+        let both = || p.moving.iter().chain(&moving);
+        let now: Vec<Aabb> = moving.iter().map(|m| m.bounds).collect();
+        Reuse {
+            prev: p,
+            rects: both().filter_map(|m| m.rect).collect(),
+            blockers: Tlas::build(TlasKind::Bvh, &both().map(|m| m.bounds).collect::<Vec<_>>()),
+            now: Instances::new(moving.iter().map(|m| m.id).collect(), &now),
+        }
+    });
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
+        .zip(lit.par_chunks_mut(w))
         .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
-        .map(|(y, ((color, hits), shadowed))| {
-            let mut shadow_rays = 0u64;
+        .map(|(y, (((color, hits), lit), shadowed))| {
+            let (mut shadow_rays, mut reused, mut reused_shadow) = (0u64, 0u64, 0u64);
             let mut last: Option<(u32, DAffine3)> = None;
             let row = culling
                 .as_ref()
                 .and_then(|(boxes, rects)| screen::row(rects, boxes, y as u32));
+            // The moving rectangles' spans over this row (`None`: too many,
+            // nothing here is reused).
+            let spans = reuse.as_ref().and_then(|r| {
+                let spans: Vec<(u32, u32)> = (r.rects.iter())
+                    .filter(|q| (q[2]..=q[3]).contains(&(y as u32)))
+                    .map(|q| (q[0], q[1]))
+                    .collect();
+                (spans.len() <= screen::ROW_MAX).then_some((r, spans))
+            });
             let mut among = [bytemuck::Zeroable::zeroed(); screen::PIXEL_MAX];
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
-                let found = match row
-                    .as_deref()
-                    .and_then(|r| screen::at(r, x as u32, &mut among))
-                {
-                    Some(k) => world.closest_hit_among(o, d, 0.0, f32::INFINITY, &among[..k])?,
-                    None => world.closest_hit(o, d, 0.0, f32::INFINITY)?,
-                };
-                let Some(hit) = found else {
-                    color[x] = scene.background;
-                    continue;
-                };
-                hits[x] = Some((hit.instance, hit.prim));
-                let m = match last {
-                    Some((i, m)) if i == hit.instance => m,
-                    _ => world.to_world(hit.instance as usize),
-                };
-                last = Some((hit.instance, m));
-                let s = world.surface_at(&hit, d, &m);
-                let inst = &scene.instances[hit.instance as usize];
-                let albedo = scene.materials[inst.material as usize];
-                let mut c = albedo * scene.ambient;
-                let origin = s.spawn();
-                for (li, light) in scene.lights.iter().enumerate() {
-                    let (to_light, tmax, light_in) = match *light {
-                        Light::Point {
-                            position,
-                            power,
-                            range,
-                        } => {
-                            let l = position - origin;
-                            let d2 = l.length_squared();
-                            if d2 > range * range {
-                                continue;
+                let k = y * w + x;
+                // The previous frame's hit and lit point where this pixel
+                // still sees them (its shadow decisions are then reused per
+                // light), or the camera ray's answer where only moving
+                // instances needed tracing.
+                let (mut kept, mut found, mut before) = (None, None, None);
+                if let Some((r, spans)) = &spans {
+                    let p = r.prev;
+                    let (was, l) = (p.frame.hits[k], p.lit[k]);
+                    let was_static =
+                        was.is_none_or(|(i, _)| scene.instances[i as usize].motion.is_none());
+                    if !spans
+                        .iter()
+                        .any(|&(x0, x1)| (x0..=x1).contains(&(x as u32)))
+                        || !r.blockers.any(o, d, 0.0, f32::INFINITY, |_| true)
+                    {
+                        // No moving box, then or now, is on the camera ray.
+                        reused += 1;
+                        kept = Some(was.map(|h| (h, l)));
+                    } else if was_static {
+                        // Only a moving instance can come nearer than the
+                        // static hit (ties: the lower instance, as always).
+                        let tmax = if was.is_some() { l.t } else { f32::INFINITY };
+                        let h = world.closest_hit_of(&r.now, o, d, 0.0, tmax)?;
+                        match (h, was) {
+                            (Some(h), Some((i, _)))
+                                if h.t < l.t || (h.t == l.t && h.instance < i) =>
+                            {
+                                found = Some(Some(h))
                             }
-                            (l, 1.0, power / d2)
+                            (h, None) => found = Some(h),
+                            (_, Some(was)) => kept = Some(Some((was, l))),
                         }
-                        Light::Directional { towards, radiance } => {
-                            (towards, f32::INFINITY, radiance)
-                        }
+                    }
+                    if matches!(kept, Some(Some(_))) {
+                        before = Some((r, k));
+                    }
+                }
+                let ((instance, prim), l) = match kept {
+                    Some(Some(kept)) => kept,
+                    Some(None) => {
+                        color[x] = scene.background;
+                        continue;
+                    }
+                    None => {
+                        let found = match found {
+                            Some(found) => found,
+                            None => match row
+                                .as_deref()
+                                .and_then(|r| screen::at(r, x as u32, &mut among))
+                            {
+                                Some(k) => world.closest_hit_among(
+                                    o,
+                                    d,
+                                    0.0,
+                                    f32::INFINITY,
+                                    &among[..k],
+                                )?,
+                                None => world.closest_hit(o, d, 0.0, f32::INFINITY)?,
+                            },
+                        };
+                        let Some(hit) = found else {
+                            color[x] = scene.background;
+                            continue;
+                        };
+                        let m = match last {
+                            Some((i, m)) if i == hit.instance => m,
+                            _ => world.to_world(hit.instance as usize),
+                        };
+                        last = Some((hit.instance, m));
+                        let s = world.surface_at(&hit, d, &m);
+                        let l = Lit {
+                            origin: s.spawn(),
+                            normal: s.normal,
+                            t: hit.t,
+                        };
+                        ((hit.instance, hit.prim), l)
+                    }
+                };
+                hits[x] = Some((instance, prim));
+                lit[x] = l;
+                let albedo = scene.materials[scene.instances[instance as usize].material as usize];
+                let mut c = albedo * scene.ambient;
+                for (li, light) in scene.lights.iter().enumerate() {
+                    let Some((to_light, tmax, light_in)) = towards(light, l.origin) else {
+                        continue;
                     };
-                    let cos = s.normal.dot(to_light.normalize_or_zero());
+                    let cos = l.normal.dot(to_light.normalize_or_zero());
                     if cos <= 0.0 {
                         continue;
                     }
-                    shadow_rays += 1;
-                    if world.occluded(origin, to_light, 0.0, tmax, shadow)? {
+                    let q = (l.origin, to_light, 0.0, tmax);
+                    // The same lit point traced this ray last frame: its
+                    // answer stands where no moving box is on it, and where
+                    // it was lit only a moving instance can block it now.
+                    let blocked = match before {
+                        Some((r, k)) if !r.blockers.any(q.0, q.1, q.2, q.3, |_| true) => {
+                            reused_shadow += 1;
+                            r.prev.frame.shadowed[k * nl + li]
+                        }
+                        Some((r, k)) if !r.prev.frame.shadowed[k * nl + li] => {
+                            shadow_rays += 1;
+                            world.occluded_of(&r.now, q.0, q.1, q.2, q.3, shadow)?
+                        }
+                        _ => {
+                            shadow_rays += 1;
+                            world.occluded(q.0, q.1, q.2, q.3, shadow)?
+                        }
+                    };
+                    if blocked {
                         shadowed[x * nl + li] = true;
                     } else {
                         c += albedo * light_in * cos;
@@ -218,19 +418,28 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
                 }
                 color[x] = c;
             }
-            Ok::<_, anyhow::Error>(shadow_rays)
+            Ok::<_, anyhow::Error>([shadow_rays, reused, reused_shadow])
         })
-        .collect::<Result<Vec<u64>>>()
+        .collect::<Result<Vec<[u64; 3]>>>()
         .context("tracing a frame")?;
     shadowed.truncate(w * h * nl);
-    Ok(Frame {
-        width: camera.width,
-        height: camera.height,
-        color,
-        hits,
-        shadowed,
-        primary_rays: (w * h) as u64,
-        shadow_rays: rows.iter().sum(),
+    let sum = |k: usize| rows.iter().map(|r| r[k]).sum::<u64>();
+    Ok(Kept {
+        frame: Frame {
+            width: camera.width,
+            height: camera.height,
+            color,
+            hits,
+            shadowed,
+            primary_rays: (w * h) as u64 - sum(1),
+            shadow_rays: sum(0),
+            reused_pixels: sum(1),
+            reused_shadow_rays: sum(2),
+        },
+        camera: *camera,
+        shadow,
+        lit,
+        moving,
     })
 }
 

@@ -459,6 +459,70 @@ impl<'a> World<'a> {
         })
     }
 
+    /// [`World::closest_hit`] in local mode over the instances of `some`
+    /// only.
+    pub fn closest_hit_of(
+        &self,
+        some: &Instances,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+    ) -> Result<Option<SceneHit>, RayError> {
+        debug_assert_eq!(self.mode, Mode::Local);
+        Ray::segment(origin, dir, tmin, tmax).check()?;
+        self.closest_local(origin, dir, tmin, |visit| {
+            (some.tlas).closest(origin, dir, tmin, tmax, |j, t| {
+                visit(some.ids[j as usize], t)
+            })
+        })
+    }
+
+    /// [`World::occluded`] in local mode over the instances of `some` only.
+    pub fn occluded_of(
+        &self,
+        some: &Instances,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+        shadow: Shadow,
+    ) -> Result<bool, RayError> {
+        debug_assert_eq!(self.mode, Mode::Local);
+        Ray::segment(origin, dir, tmin, tmax).check()?;
+        self.occluded_local(&some.tlas, Some(&some.ids), origin, dir, tmin, tmax, shadow)
+    }
+
+    /// Local mode's any-hit over the instances of `tlas` (item `j` is
+    /// instance `ids[j]`, or `j` itself without `ids`).
+    #[allow(clippy::too_many_arguments)]
+    fn occluded_local(
+        &self,
+        tlas: &Tlas,
+        ids: Option<&[u32]>,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+        shadow: Shadow,
+    ) -> Result<bool, RayError> {
+        let mut err = None;
+        let hit = tlas.any(origin, dir, tmin, tmax, |j| {
+            let i = ids.map_or(j, |ids| ids[j as usize]) as usize;
+            let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                return false;
+            };
+            match self.tracer(i, Accel::LineSpace).occluded(&l.ray, shadow) {
+                Ok(b) => b,
+                Err(e) => {
+                    err = Some(e);
+                    false
+                }
+            }
+        });
+        err.map_or(Ok(hit), Err)
+    }
+
     /// Whether anything lies on `origin + t·dir`, `t` in `[tmin, tmax]`, or
     /// is taken to lie there by an approximate `shadow`.
     pub fn occluded(
@@ -475,23 +539,7 @@ impl<'a> World<'a> {
                 let (_, tracer, ray) = self.global_query(origin, dir, tmin, tmax);
                 tracer.occluded(&ray, shadow)
             }
-            Mode::Local => {
-                let mut err = None;
-                let hit = self.tlas.any(origin, dir, tmin, tmax, |i| {
-                    let i = i as usize;
-                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
-                        return false;
-                    };
-                    match self.tracer(i, Accel::LineSpace).occluded(&l.ray, shadow) {
-                        Ok(b) => b,
-                        Err(e) => {
-                            err = Some(e);
-                            false
-                        }
-                    }
-                });
-                err.map_or(Ok(hit), Err)
-            }
+            Mode::Local => self.occluded_local(&self.tlas, None, origin, dir, tmin, tmax, shadow),
             Mode::Brute => {
                 for i in 0..self.placed.len() {
                     let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
@@ -523,6 +571,27 @@ impl<'a> World<'a> {
     /// Instance `i`'s asset frame → world transform at this frame.
     pub fn to_world(&self, i: usize) -> DAffine3 {
         self.placed[i].to_world()
+    }
+}
+
+/// Some of a world's instances under a top level of their own (the
+/// renderer's moving ones), for [`World::closest_hit_of`] and
+/// [`World::occluded_of`].
+pub struct Instances {
+    /// Item `j` is instance `ids[j]`.
+    tlas: Tlas,
+    ids: Vec<u32>,
+}
+
+impl Instances {
+    /// The instances `ids` with their world boxes `boxes` (as the world's
+    /// top level holds them).
+    pub fn new(ids: Vec<u32>, boxes: &[Aabb]) -> Instances {
+        assert_eq!(ids.len(), boxes.len(), "one box per instance");
+        Instances {
+            tlas: Tlas::build(TlasKind::Bvh, boxes),
+            ids,
+        }
     }
 }
 

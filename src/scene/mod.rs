@@ -23,7 +23,7 @@ use crate::format::Asset;
 use desc::{AnimationDesc, LightDesc, RotationDesc, ScaleDesc, SceneDesc, TransformDesc};
 
 /// A pinhole camera.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
     pub eye: Vec3,
     pub target: Vec3,

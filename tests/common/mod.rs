@@ -8,7 +8,7 @@ use glam::Vec3;
 use linespace::bake::{self, Params};
 use linespace::format::Asset;
 use linespace::mesh::{self, TriMesh};
-use linespace::trace::{Hit, Ray};
+use linespace::trace::{Hit, Ray, Shadow};
 
 /// `../shared/data` beside the checkout. Missing: a failure under CI, a plain
 /// note (and `None`) elsewhere.
@@ -259,4 +259,17 @@ pub fn scene_files() -> Vec<PathBuf> {
 pub fn scene_available(path: &std::path::Path) -> bool {
     let text = std::fs::read_to_string(path).unwrap();
     !text.contains("shared/data/") || data_dir(&format!("scene {}", path.display())).is_some()
+}
+
+/// One shadow mode of each kind: exact, stopped at a filled shaft, stopped
+/// at a solid root shaft.
+pub fn shadow_modes() -> [Shadow; 3] {
+    [
+        Shadow::Exact,
+        Shadow::Shaft {
+            level: 1,
+            near: 1.0,
+        },
+        Shadow::Solid { near: 0.5 },
+    ]
 }
