@@ -180,9 +180,9 @@ struct Moving {
 /// changed the rays that meet a moving instance's box, then or now.
 struct Reuse<'a> {
     prev: &'a Kept,
-    /// The moving instances' rectangles, then and now.
+    /// The moving instances' screen rectangles, then and now.
     rects: Vec<[u32; 4]>,
-    /// A top level over their boxes, then and now.
+    /// A top level over their boxes, each the union of then and now.
     blockers: Tlas,
     /// The moving instances now.
     now: Instances,
@@ -267,16 +267,31 @@ fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) ->
                 .collect()
         })
         .unwrap_or_default();
-    let reuse = prev.filter(|_| culling.is_some()).map(|p| {
-        let both = || p.moving.iter().chain(&moving);
-        let now: Vec<Aabb> = moving.iter().map(|m| m.bounds).collect();
-        Reuse {
-            prev: p,
-            rects: both().filter_map(|m| m.rect).collect(),
-            blockers: Tlas::build(TlasKind::Bvh, &both().map(|m| m.bounds).collect::<Vec<_>>()),
-            now: Instances::new(moving.iter().map(|m| m.id).collect(), &now),
-        }
-    });
+    // A frame of the same world (the same instances move) with the BVH.
+    let reuse = prev
+        .filter(|p| {
+            culling.is_some()
+                && p.moving
+                    .iter()
+                    .map(|m| m.id)
+                    .eq(moving.iter().map(|m| m.id))
+        })
+        .map(|p| {
+            // A ray that enters a box then or now enters their union (the
+            // slab test is monotone).
+            let unions: Vec<Aabb> = (p.moving.iter().zip(&moving))
+                .map(|(a, b)| a.bounds.union(b.bounds))
+                .collect();
+            let now: Vec<Aabb> = moving.iter().map(|m| m.bounds).collect();
+            Reuse {
+                prev: p,
+                rects: (p.moving.iter().chain(&moving))
+                    .filter_map(|m| m.rect)
+                    .collect(),
+                blockers: Tlas::build(TlasKind::Bvh, &unions),
+                now: Instances::new(moving.iter().map(|m| m.id).collect(), &now),
+            }
+        });
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
