@@ -114,13 +114,51 @@ fn assert_same(a: &Frame, b: &Frame, what: &str) {
     assert_eq!(d, FrameDiff::default(), "{what}: pixels differ");
 }
 
+/// A crowd of 20 moving instances over a static floor with three static
+/// ones and two lights (more moving rectangles than a row may hold).
+fn crowd_scene(dir: &Path) -> PathBuf {
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let mut instances = vec![r#"(mesh: "plane", transform: (scale: (8, 1, 8)))"#.to_string()];
+    for i in 0..20 {
+        let (x, z) = ((i % 5) as f32 * 1.6 - 3.2, (i / 5) as f32 * -1.2);
+        instances.push(if i % 2 == 0 {
+            format!(r#"(mesh: "knot", transform: (translation: ({x}, 0.8, {z}), scale: 0.35), animation: Velocity(axis: (1, 0, 0), degrees: 9))"#)
+        } else {
+            format!(r#"(mesh: "sphere", transform: (translation: ({x}, 0.4, {z}), scale: 0.3), animation: Velocity(linear: (0.15, 0, 0)))"#)
+        });
+    }
+    for x in [-2.5, 0.0, 2.5] {
+        instances.push(format!(
+            r#"(mesh: "sphere", transform: (translation: ({x}, 0.5, 2), scale: 0.5))"#
+        ));
+    }
+    let text = format!(
+        r#"Scene(
+    camera: (eye: (0, 4, 9), target: (0, 0.5, -1), width: 64, height: 48),
+    frames: 8,
+    lights: [Point(position: (2, 6, 4), intensity: 50), Directional(direction: (-0.4, -1, -0.3), intensity: 1)],
+    meshes: {{ "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 2), "sphere": (path: "{meshes}/sphere.obj", n: 4, depth: 2), "plane": (path: "{meshes}/plane.obj", n: 5, depth: 1) }},
+    instances: [{}],
+)"#,
+        instances.join(",\n")
+    );
+    let p = dir.join("crowd.ron");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
 /// A sequence that copies the pixels no moving instance can reach renders
-/// every frame of both dynamic scenes exactly as a fresh render does (in
-/// every shadow mode), and copies a good part of each frame after the first.
+/// every frame of both dynamic scenes and of a crowd exactly as a fresh
+/// render does (in every shadow mode), and copies a good part of each
+/// frame after the first.
 #[test]
 fn reused_pixels_equal_a_fresh_render_in_every_frame() {
-    let files = ["dynamic-bunnies.ron", "dynamic-dragons.ron"]
-        .map(|f| Path::new(ROOT).join("scenes").join(f));
+    let dir = tempfile::tempdir().unwrap();
+    let mut files: Vec<PathBuf> = ["dynamic-bunnies.ron", "dynamic-dragons.ron"]
+        .iter()
+        .map(|f| Path::new(ROOT).join("scenes").join(f))
+        .collect();
+    files.push(crowd_scene(dir.path()));
     for f in files {
         if !common::scene_available(&f) {
             continue;
