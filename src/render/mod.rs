@@ -245,15 +245,14 @@ fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) ->
     let mut shadowed = vec![false; w * h * nl.max(1)];
     // Camera rays go to the few boxes their pixels' rectangles name (local
     // mode with the BVH; the list stays the thesis's method as it was).
-    let culling = (world.mode == Mode::Local
-        && world.tlas.kind() == crate::tlas::TlasKind::Bvh
-        && w > 0
-        && h > 0)
-        .then(|| {
-            let boxes = world.tlas.instance_boxes();
-            let rects = screen::rects(&cam, &boxes, w as u32, h as u32);
-            (boxes, rects)
-        });
+    let culling =
+        (world.mode == Mode::Local && world.tlas.kind() == TlasKind::Bvh && w > 0 && h > 0).then(
+            || {
+                let boxes = world.tlas.instance_boxes();
+                let rects = screen::rects(&cam, &boxes, w as u32, h as u32);
+                (boxes, rects)
+            },
+        );
     let moving: Vec<Moving> = culling
         .as_ref()
         .map(|(boxes, rects)| {
