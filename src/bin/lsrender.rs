@@ -524,7 +524,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         }),
         "frames": per_frame,
         "render_seconds": render_total,
-        "reuse": !a.no_reuse && gpu.is_none() && mode == Mode::Local && a.scene_args.tlas_kind() == TlasKind::Bvh,
+        "reuse": gpu.is_none() && sequence.reuses(&world),
         "reused_fraction": reused_total as f64 / (u64::from(w) * u64::from(h) * u64::from(frames)).max(1) as f64,
         "frames_per_second": frames as f64 / frame_s,
         "mrays_per_second": rays_total as f64 / render_total / 1e6,

@@ -193,12 +193,18 @@ impl Sequence {
         Sequence { reuse, last: None }
     }
 
+    /// Whether frames of `world` after the first reuse pixels: asked
+    /// for, local mode, the BVH.
+    pub fn reuses(&self, world: &World) -> bool {
+        self.reuse && world.mode == Mode::Local && world.tlas.kind() == TlasKind::Bvh
+    }
+
     /// Renders `world` at its current frame; the frame stays here until
     /// the next call.
     pub fn render(&mut self, world: &World, camera: &Camera, shadow: Shadow) -> Result<&Frame> {
-        let prev = self.last.take().filter(|k| {
-            self.reuse && k.camera == *camera && k.shadow == shadow && world.mode == Mode::Local
-        });
+        let reuses = self.reuses(world);
+        let prev =
+            (self.last.take()).filter(|k| reuses && k.camera == *camera && k.shadow == shadow);
         let kept = trace(world, camera, shadow, prev.as_ref())?;
         Ok(&self.last.insert(kept).frame)
     }
