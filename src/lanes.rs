@@ -61,6 +61,27 @@ mod imp {
         // is NaN, and `ne` (unordered) is true there.
         cmp!(lt _mm_cmplt_ps, gt _mm_cmpgt_ps, le _mm_cmple_ps, ge _mm_cmpge_ps,
             eq _mm_cmpeq_ps, ne _mm_cmpneq_ps);
+
+        /// Per lane `if self < o { self } else { o }` (`minps`).
+        #[inline(always)]
+        pub fn min(self, o: F4) -> F4 {
+            F4(sse!(_mm_min_ps(self.0, o.0)))
+        }
+
+        /// Per lane `if m { a } else { b }`.
+        #[inline(always)]
+        pub fn select(m: M4, a: F4, b: F4) -> F4 {
+            F4(sse!(_mm_or_ps(
+                _mm_and_ps(m.0, a.0),
+                _mm_andnot_ps(m.0, b.0)
+            )))
+        }
+
+        /// Per lane rounded towards zero, for lanes below 2^31 in magnitude.
+        #[inline(always)]
+        pub fn trunc_small(self) -> F4 {
+            F4(sse!(_mm_cvtepi32_ps(_mm_cvttps_epi32(self.0))))
+        }
     }
 
     impl M4 {
@@ -68,6 +89,14 @@ mod imp {
         #[inline(always)]
         pub fn bits(self) -> u32 {
             sse!(_mm_movemask_ps(self.0)) as u32
+        }
+
+        /// Only lane `j` (< 4) set.
+        #[inline(always)]
+        pub fn lane(j: usize) -> M4 {
+            const ONE: [[u32; 4]; 4] = [[!0, 0, 0, 0], [0, !0, 0, 0], [0, 0, !0, 0], [0, 0, 0, !0]];
+            // SAFETY: `__m128` is 16 bytes, as is `[u32; 4]`, and any bits are valid.
+            M4(unsafe { std::mem::transmute::<[u32; 4], __m128>(ONE[j]) })
         }
 
         /// `self & !o`.
@@ -92,6 +121,15 @@ mod imp {
     op!(F4, Sub, sub, _mm_sub_ps);
     op!(F4, Mul, mul, _mm_mul_ps);
     op!(F4, Div, div, _mm_div_ps);
+
+    impl std::ops::Neg for F4 {
+        type Output = F4;
+        /// Flips the sign bits (as scalar negation does).
+        #[inline(always)]
+        fn neg(self) -> F4 {
+            F4(sse!(_mm_xor_ps(self.0, _mm_set1_ps(-0.0))))
+        }
+    }
     op!(M4, BitAnd, bitand, _mm_and_ps);
     op!(M4, BitOr, bitor, _mm_or_ps);
 }
@@ -131,6 +169,29 @@ mod imp {
         }
 
         cmp!(lt <, gt >, le <=, ge >=, eq ==, ne !=);
+
+        #[inline(always)]
+        pub fn min(self, o: F4) -> F4 {
+            F4(std::array::from_fn(|j| {
+                if self.0[j] < o.0[j] {
+                    self.0[j]
+                } else {
+                    o.0[j]
+                }
+            }))
+        }
+
+        #[inline(always)]
+        pub fn select(m: M4, a: F4, b: F4) -> F4 {
+            F4(std::array::from_fn(
+                |j| if m.0[j] { a.0[j] } else { b.0[j] },
+            ))
+        }
+
+        #[inline(always)]
+        pub fn trunc_small(self) -> F4 {
+            F4(self.0.map(|x| x as i32 as f32))
+        }
     }
 
     impl M4 {
@@ -144,6 +205,11 @@ mod imp {
         #[inline(always)]
         pub fn and_not(self, o: M4) -> M4 {
             M4(std::array::from_fn(|j| self.0[j] & !o.0[j]))
+        }
+
+        #[inline(always)]
+        pub fn lane(j: usize) -> M4 {
+            M4(std::array::from_fn(|k| k == j))
         }
     }
 
@@ -162,11 +228,19 @@ mod imp {
     op!(F4, Sub, sub, -);
     op!(F4, Mul, mul, *);
     op!(F4, Div, div, /);
+
+    impl std::ops::Neg for F4 {
+        type Output = F4;
+        #[inline(always)]
+        fn neg(self) -> F4 {
+            F4(self.0.map(|x| -x))
+        }
+    }
     op!(M4, BitAnd, bitand, &);
     op!(M4, BitOr, bitor, |);
 }
 
-pub use imp::F4;
+pub use imp::{F4, M4};
 
 /// Lets `F4 op f32` read as it does on scalars.
 macro_rules! scalar_op {
@@ -213,6 +287,15 @@ mod tests {
                 ((fa / fb).to_array(), std::array::from_fn(|j| a[j] / b[j])),
                 ((fa * 2.5).to_array(), std::array::from_fn(|j| a[j] * 2.5)),
                 ((2.5 - fa).to_array(), std::array::from_fn(|j| 2.5 - a[j])),
+                ((-fa).to_array(), a.map(|x| -x)),
+                (
+                    fa.min(fb).to_array(),
+                    std::array::from_fn(|j| if a[j] < b[j] { a[j] } else { b[j] }),
+                ),
+                (
+                    F4::select(fa.lt(fb), fa, fb).to_array(),
+                    std::array::from_fn(|j| if a[j] < b[j] { a[j] } else { b[j] }),
+                ),
             ] {
                 assert_eq!(bits(got), bits(want), "{a:?} {b:?}");
             }
@@ -230,6 +313,13 @@ mod tests {
                 fa.ne(fb).and_not(fa.lt(fb)).bits(),
                 mask(|x, y| x != y && !(x < y))
             );
+            assert_eq!(M4::lane(i % 4).bits(), 1 << (i % 4));
         }
+    }
+
+    #[test]
+    fn truncation_is_towards_zero() {
+        let x = [2.75f32, -2.75, 15.0, 0.49];
+        assert_eq!(F4::new(x).trunc_small().to_array(), [2.0, -2.0, 15.0, 0.0]);
     }
 }

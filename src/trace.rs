@@ -33,7 +33,7 @@ use glam::Vec3;
 
 use crate::format::{AssetView, MAX_DEPTH};
 use crate::geom::{with_axes, AxisOrder, Prepared, RayError};
-use crate::lanes::LANES;
+use crate::lanes::{F4, LANES, M4};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
 use crate::solid::SolidShafts;
 
@@ -238,15 +238,20 @@ impl Early<'_> {
     };
 }
 
-/// One level of the walk: the node, its DDA state and the ray interval left.
+/// One level of the walk: the node, its DDA state and the ray interval
+/// left. Per axis quantities are lanes 0..3 of an [`F4`] (lane 3 is
+/// unused), so that a step updates all three in a few instructions.
 #[derive(Clone, Copy)]
 struct Frame {
     node: u32,
+    /// The current cell, `x + n·(y + n·z)`.
+    lin: i32,
     /// `t` at the node's low boundary per axis.
-    base: [f32; 3],
-    idx: [i32; 3],
+    base: F4,
+    /// The current cell per axis (small integers, exact in `f32`).
+    idx: F4,
     /// `t` of the next boundary crossing per axis.
-    next: [f32; 3],
+    next: F4,
     t_cur: f32,
     t_end: f32,
 }
@@ -371,25 +376,51 @@ impl LeafTests for LargeLeaves {
     }
 }
 
-/// Per-ray stepping constants.
+/// Per-ray stepping constants (per axis in lanes 0..3, lane 3 zero).
 struct Walk {
     pos: [bool; 3],
-    step: [i32; 3],
-    /// Per level, per axis: `t` per cell, and cells per unit `t`.
-    scale: [[f32; 3]; MAX_DEPTH as usize],
-    inv_scale: [[f32; 3]; MAX_DEPTH as usize],
+    /// `pos` as 1 or 0, and the step per axis, ±1.
+    pos_f: F4,
+    step_f: F4,
+    /// How [`Frame::lin`] changes on a step along each axis.
+    lin_step: [i32; 3],
+    /// Per level: `t` per cell, and cells per unit `t`.
+    scale: [F4; MAX_DEPTH as usize],
+    inv_scale: [F4; MAX_DEPTH as usize],
     slack: f32,
 }
 
 impl Walk {
+    fn new() -> Walk {
+        let zero = F4::splat(0.0);
+        Walk {
+            pos: [false; 3],
+            pos_f: zero,
+            step_f: zero,
+            lin_step: [0; 3],
+            scale: [zero; MAX_DEPTH as usize],
+            inv_scale: [zero; MAX_DEPTH as usize],
+            slack: 0.0,
+        }
+    }
+
+    /// Sets the direction's signs (`pos`: towards +axis) for a tree of `n`.
+    fn set_signs(&mut self, pos: [bool; 3], n: u32) {
+        let n = n as i32;
+        let step = pos.map(|p| if p { 1 } else { -1 });
+        self.pos = pos;
+        self.pos_f = F4::new([pos[0] as u8, pos[1] as u8, pos[2] as u8, 0].map(f32::from));
+        self.step_f = F4::new([step[0], step[1], step[2], 0].map(|s| s as f32));
+        self.lin_step = [step[0], step[1] * n, step[2] * n * n];
+    }
+
     /// Turns these into the constants of the opposite direction: negated,
     /// exactly (`slack` is the entry's).
-    fn reverse(&mut self, depth: usize) {
-        self.pos = self.pos.map(|p| !p);
-        self.step = self.step.map(|s| -s);
+    fn reverse(&mut self, depth: usize, n: u32) {
+        self.set_signs(self.pos.map(|p| !p), n);
         for l in 0..depth {
-            self.scale[l] = self.scale[l].map(|x| -x);
-            self.inv_scale[l] = self.inv_scale[l].map(|x| -x);
+            self.scale[l] = -self.scale[l];
+            self.inv_scale[l] = -self.inv_scale[l];
         }
     }
 }
@@ -604,7 +635,7 @@ impl<'a> Tracer<'a> {
         a_out: usize,
     ) -> Option<usize> {
         let n = self.n;
-        let inv = &w.inv_scale[level];
+        let inv = w.inv_scale[level].to_array();
         let m = self.margin[level];
         let pa = patch_of(n, a_in, |k| (t_near - base[k]) * inv[k], m)?;
         let pb = patch_of(n, a_out, |k| (t_far - base[k]) * inv[k], m)?;
@@ -661,17 +692,14 @@ impl<'a> Tracer<'a> {
             }
         }
         let inv = dir.recip();
-        let pos = [dir.x > 0.0, dir.y > 0.0, dir.z > 0.0];
-        w.pos = pos;
-        w.step = pos.map(|p| if p { 1 } else { -1 });
+        w.set_signs([dir.x > 0.0, dir.y > 0.0, dir.z > 0.0], self.n);
         let cell0 = self.root_size / nf;
         let cells_per_t: [f32; 3] = std::array::from_fn(|k| dir[k] / cell0);
         let mut div = 1.0f32;
         for l in 0..self.depth {
-            for k in 0..3 {
-                w.scale[l][k] = cell0 * inv[k] / div;
-                w.inv_scale[l][k] = cells_per_t[k] * div;
-            }
+            let lanes = |f: &dyn Fn(usize) -> f32| F4::new([f(0), f(1), f(2), 0.0]);
+            w.scale[l] = lanes(&|k| cell0 * inv[k] / div);
+            w.inv_scale[l] = lanes(&|k| cells_per_t[k] * div);
             div *= nf;
         }
         // Stepping-ray t = line's t - t_shift. Far origins are moved near
@@ -714,8 +742,9 @@ impl<'a> Tracer<'a> {
         let hi = |k: usize, b: &[f32; 3], sc: f32| if w.pos[k] { b[k] + nf * sc } else { b[k] };
         let (mut t_near, mut a_in) = (f32::NEG_INFINITY, 0);
         let (mut t_far, mut a_out) = (f32::INFINITY, 0);
-        for k in 0..3 {
-            let (l, h) = (lo(k, &base0, w.scale[0][k]), hi(k, &base0, w.scale[0][k]));
+        let sc0 = w.scale[0].to_array();
+        for (k, &sc) in sc0[..3].iter().enumerate() {
+            let (l, h) = (lo(k, &base0, sc), hi(k, &base0, sc));
             if l > t_near {
                 (t_near, a_in) = (l, k);
             }
@@ -764,13 +793,7 @@ impl<'a> Tracer<'a> {
         };
         let exact =
             early.t == f32::INFINITY && early.root_solid.is_none() && early.level >= self.depth;
-        let mut w = Walk {
-            pos: [false; 3],
-            step: [0; 3],
-            scale: [[0.0; 3]; MAX_DEPTH as usize],
-            inv_scale: [[0.0; 3]; MAX_DEPTH as usize],
-            slack: 0.0,
-        };
+        let mut w = Walk::new();
         let mut st = self.start(&mut w, &line, exact)?;
         let mut reversed = false;
         // An exact any hit may visit the cells in either order. A segment
@@ -790,7 +813,7 @@ impl<'a> Tracer<'a> {
                 tmin: t - line.tmax,
                 tmax: t - line.tmin,
             };
-            w.reverse(self.depth);
+            w.reverse(self.depth, self.n);
             st = self.enter(&mut w, -st.inv, back.origin, 0.0, &back, exact)?;
             reversed = true;
         }
@@ -829,17 +852,18 @@ impl<'a> Tracer<'a> {
         // left uninitialised: zeroing its 384 bytes cost a call per ray, and
         // only slots below `sp`, each written by its push, are ever read.
         let mut stack = [const { MaybeUninit::<Frame>::uninit() }; MAX_DEPTH as usize];
-        let mut f = self.frame(w, 0, 0, st.base0, t_start, t_end);
+        let base0 = F4::new([st.base0[0], st.base0[1], st.base0[2], 0.0]);
+        let mut f = self.frame(w, 0, 0, base0, t_start, t_end);
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
         let mut mail = L::Mail::new();
-        let nn = n as i32;
+        let (zero, nf4) = (F4::splat(0.0), F4::splat(n as f32));
         loop {
             if best_t + w.slack < f.t_cur {
                 return best;
             }
-            let tn = f.next;
+            let tn = f.next.to_array();
             let axis = if tn[0] < tn[1] {
                 if tn[0] < tn[2] {
                     0
@@ -851,24 +875,19 @@ impl<'a> Tracer<'a> {
             } else {
                 2
             };
-            let idx = f.idx;
-            let t_in = f.t_cur;
-            // Advance this frame past the cell before visiting it (per axis,
-            // without a runtime index, so the frame stays in registers).
-            let sc = &w.scale[sp];
-            let (mut t_exit, mut left) = (0.0, false);
-            for k in 0..3 {
-                let on = k == axis;
-                let i = f.idx[k] + w.step[k];
-                let t = f.base[k] + (i + w.pos[k] as i32) as f32 * sc[k];
-                t_exit = if on { tn[k] } else { t_exit };
-                f.idx[k] = if on { i } else { f.idx[k] };
-                f.next[k] = if on { t } else { f.next[k] };
-                left |= on && i as u32 >= n;
-            }
+            let (idx, t_in, lin) = (f.idx, f.t_cur, f.lin as usize);
+            // Advance this frame past the cell before visiting it: every
+            // axis's next crossing is computed, the one of `axis` kept.
+            let on = M4::lane(axis);
+            let sc = w.scale[sp];
+            let i = idx + w.step_f;
+            f.idx = F4::select(on, i, idx);
+            f.next = F4::select(on, f.base + (i + w.pos_f) * sc, f.next);
+            f.lin += w.lin_step[axis];
+            let t_exit = tn[axis];
             f.t_cur = t_exit;
+            let left = ((i.lt(zero) | i.ge(nf4)) & on).bits() != 0;
             let exhausted = left || t_exit > f.t_end;
-            let lin = (idx[0] + nn * (idx[1] + nn * idx[2])) as usize;
             let word = self.view.occupancy[f.node as usize * self.wo + (lin >> 5)];
             let b = 1u32 << (lin & 31);
             let mut pushed = false;
@@ -886,11 +905,12 @@ impl<'a> Tracer<'a> {
                 } else {
                     // The child's chord: it enters where the last per-axis entry
                     // boundary lies and leaves at this cell's exit.
-                    let cbase: [f32; 3] =
-                        std::array::from_fn(|k| f.base[k] + idx[k] as f32 * sc[k]);
+                    let cbase = f.base + idx * sc;
+                    let (cb, sc) = (cbase.to_array(), sc.to_array());
+                    let cb3 = [cb[0], cb[1], cb[2]];
                     let (mut c_near, mut c_in) = (f32::NEG_INFINITY, 0);
                     for k in 0..3 {
-                        let e = if w.pos[k] { cbase[k] } else { cbase[k] + sc[k] };
+                        let e = if w.pos[k] { cb[k] } else { cb[k] + sc[k] };
                         if e > c_near {
                             (c_near, c_in) = (e, k);
                         }
@@ -898,7 +918,7 @@ impl<'a> Tracer<'a> {
                     if !use_ls
                         || (skip_start && t_in == t_start)
                         || (skip_end && t_exit >= t_end)
-                        || self.shaft_filled(w, sp + 1, child, &cbase, c_near, c_in, t_exit, axis)
+                        || self.shaft_filled(w, sp + 1, child, &cb3, c_near, c_in, t_exit, axis)
                     {
                         if sp + 1 >= stop_level && t_in >= stop_t {
                             return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));
@@ -920,7 +940,8 @@ impl<'a> Tracer<'a> {
                     sp -= 1;
                     // SAFETY: slot `sp` was written when `sp` last passed it.
                     f = unsafe { stack[sp].assume_init() };
-                    if f.idx.iter().all(|&i| (i as u32) < n) && f.t_cur <= f.t_end {
+                    let i = f.idx.to_array();
+                    if i[..3].iter().all(|&i| i >= 0.0 && i < n as f32) && f.t_cur <= f.t_end {
                         break;
                     }
                 }
@@ -936,23 +957,22 @@ impl<'a> Tracer<'a> {
         w: &Walk,
         level: usize,
         node: u32,
-        base: [f32; 3],
+        base: F4,
         t_start: f32,
         t_end: f32,
     ) -> Frame {
-        let last = (self.n - 1) as f32;
-        let idx: [i32; 3] = std::array::from_fn(|k| {
-            let x = (t_start - base[k]) * w.inv_scale[level][k];
-            let x = if x >= 0.0 { x.min(last) } else { 0.0 };
-            // SAFETY: 0 <= x <= n - 1 (NaN became 0), so it fits an i32.
-            unsafe { x.to_int_unchecked::<i32>() }
-        });
-        let sc = &w.scale[level];
+        let (zero, last) = (F4::splat(0.0), F4::splat((self.n - 1) as f32));
+        let x = (F4::splat(t_start) - base) * w.inv_scale[level];
+        // NaN fails `>=` and becomes 0.
+        let idx = F4::select(x.ge(zero), x.min(last), zero).trunc_small();
+        let i = idx.to_array().map(|x| x as i32);
+        let nn = self.n as i32;
         Frame {
             node,
+            lin: i[0] + nn * (i[1] + nn * i[2]),
             base,
             idx,
-            next: std::array::from_fn(|k| base[k] + (idx[k] + w.pos[k] as i32) as f32 * sc[k]),
+            next: base + (idx + w.pos_f) * w.scale[level],
             t_cur: t_start,
             t_end,
         }
