@@ -1,7 +1,9 @@
-//! Four `f32` lanes, so that a leaf's triangles are tested together: SSE
-//! on x86-64 (every x86-64 CPU has it), an array elsewhere. Every operation
-//! is the IEEE operation of each lane, so a lane computes bit for bit what
-//! the same expression computes on scalars.
+//! Four `f32` lanes, so that a leaf's triangles are tested together and a
+//! walk's per-axis state is stepped at once: SSE on x86-64 (every x86-64
+//! CPU has it), an array elsewhere. Every arithmetic operation is the IEEE
+//! operation of each lane, so a lane computes bit for bit what the same
+//! expression computes on scalars; [`F4::min`] is defined by its compare
+//! (unlike `f32::min` where a lane is NaN or both are zeros).
 
 use std::ops::{Add, Div, Mul, Sub};
 
@@ -188,6 +190,7 @@ mod imp {
             ))
         }
 
+        /// As on x86-64, for lanes below 2^31 in magnitude.
         #[inline(always)]
         pub fn trunc_small(self) -> F4 {
             F4(self.0.map(|x| x as i32 as f32))
@@ -207,8 +210,10 @@ mod imp {
             M4(std::array::from_fn(|j| self.0[j] & !o.0[j]))
         }
 
+        /// Only lane `j` (< 4) set.
         #[inline(always)]
         pub fn lane(j: usize) -> M4 {
+            assert!(j < 4, "one of four lanes");
             M4(std::array::from_fn(|k| k == j))
         }
     }

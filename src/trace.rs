@@ -244,7 +244,8 @@ impl Early<'_> {
 #[derive(Clone, Copy)]
 struct Frame {
     node: u32,
-    /// The current cell, `x + n·(y + n·z)`.
+    /// The current cell, `x + n·(y + n·z)` (meaningless once a step has
+    /// left the node: such a frame is never stepped again).
     lin: i32,
     /// `t` at the node's low boundary per axis.
     base: F4,
@@ -376,7 +377,7 @@ impl LeafTests for LargeLeaves {
     }
 }
 
-/// Per-ray stepping constants (per axis in lanes 0..3, lane 3 zero).
+/// Per-ray stepping constants (per axis in lanes 0..3, lane 3 ±0).
 struct Walk {
     pos: [bool; 3],
     /// `pos` as 1 or 0, and the step per axis, ±1.
@@ -743,8 +744,11 @@ impl<'a> Tracer<'a> {
         let (mut t_near, mut a_in) = (f32::NEG_INFINITY, 0);
         let (mut t_far, mut a_out) = (f32::INFINITY, 0);
         let sc0 = w.scale[0].to_array();
-        for (k, &sc) in sc0[..3].iter().enumerate() {
-            let (l, h) = (lo(k, &base0, sc), hi(k, &base0, sc));
+        // An index loop: iterating `sc0` instead made LLVM compile the whole
+        // walk into 1.2–1.6% more instructions (callgrind).
+        #[allow(clippy::needless_range_loop)]
+        for k in 0..3 {
+            let (l, h) = (lo(k, &base0, sc0[k]), hi(k, &base0, sc0[k]));
             if l > t_near {
                 (t_near, a_in) = (l, k);
             }
@@ -849,7 +853,7 @@ impl<'a> Tracer<'a> {
         // The current frame `f` lives in locals (the ancestors in `stack`):
         // updating it in place in the stack array made each step wait on
         // its own partial stores (store-to-load forwarding fails). It is
-        // left uninitialised: zeroing its 384 bytes cost a call per ray, and
+        // left uninitialised: zeroing its 512 bytes cost a call per ray, and
         // only slots below `sp`, each written by its push, are ever read.
         let mut stack = [const { MaybeUninit::<Frame>::uninit() }; MAX_DEPTH as usize];
         let base0 = F4::new([st.base0[0], st.base0[1], st.base0[2], 0.0]);
