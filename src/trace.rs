@@ -745,7 +745,7 @@ impl<'a> Tracer<'a> {
         let (mut t_far, mut a_out) = (f32::INFINITY, 0);
         let sc0 = w.scale[0].to_array();
         // An index loop: iterating `sc0` instead made LLVM compile the whole
-        // walk into 1.2–1.6% more instructions (callgrind).
+        // walk into 2.4–4.4% more instructions (callgrind).
         #[allow(clippy::needless_range_loop)]
         for k in 0..3 {
             let (l, h) = (lo(k, &base0, sc0[k]), hi(k, &base0, sc0[k]));
