@@ -401,7 +401,8 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let mut per_frame = Vec::new();
     let (mut render_total, mut rays_total, mut gpu_total) = (0.0, 0u64, 0.0);
     let mut reused_total = 0u64;
-    let mut sequence = render::Sequence::new(!a.no_reuse);
+    // One frame has nothing to reuse, nor any use for what reuse keeps.
+    let mut sequence = render::Sequence::new(!a.no_reuse && frames > 1);
     for k in 0..frames {
         let t = Instant::now();
         let mut rebake_s = 0.0;

@@ -137,7 +137,7 @@ impl World<'_> {
 
 /// Renders one frame of `world` as seen by `camera`.
 pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
-    Ok(trace(world, camera, shadow, None)?.frame)
+    Ok(trace(world, camera, shadow, None, false)?.frame)
 }
 
 /// The frames of an animation of one world seen by one camera, each
@@ -203,9 +203,10 @@ impl Sequence {
     /// the next call.
     pub fn render(&mut self, world: &World, camera: &Camera, shadow: Shadow) -> Result<&Frame> {
         let reuses = self.reuses(world);
-        let prev =
-            (self.last.take()).filter(|k| reuses && k.camera == *camera && k.shadow == shadow);
-        let kept = trace(world, camera, shadow, prev.as_ref())?;
+        let prev = (self.last.take()).filter(|k| {
+            reuses && k.lit.len() == k.frame.hits.len() && k.camera == *camera && k.shadow == shadow
+        });
+        let kept = trace(world, camera, shadow, prev.as_ref(), reuses)?;
         Ok(&self.last.insert(kept).frame)
     }
 }
@@ -237,15 +238,25 @@ fn towards(light: &Light, origin: Vec3) -> Option<(Vec3, f32, Vec3)> {
 }
 
 /// Renders a frame, copying from `prev` (the frame before, same camera,
-/// lights and shadow mode) what [`Sequence`] allows.
-fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) -> Result<Kept> {
+/// lights and shadow mode) what [`Sequence`] allows; with `keep`, also
+/// each pixel's lit point, which only a next frame that reuses needs
+/// (writing it costs a frame about 1%).
+fn trace(
+    world: &World,
+    camera: &Camera,
+    shadow: Shadow,
+    prev: Option<&Kept>,
+    keep: bool,
+) -> Result<Kept> {
     let scene = world.scene();
     let cam = Pinhole::new(camera);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let nl = scene.lights.len();
     let mut color = vec![Vec3::ZERO; w * h];
     let mut hits = vec![None; w * h];
-    let mut lit = vec![Lit::default(); w * h];
+    // Not kept: one placeholder per row keeps the rows zipped.
+    let lit_row = if keep { w } else { 1 };
+    let mut lit = vec![Lit::default(); lit_row * h];
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
     let mut shadowed = vec![false; w * h * nl.max(1)];
@@ -300,7 +311,7 @@ fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) ->
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
-        .zip(lit.par_chunks_mut(w))
+        .zip(lit.par_chunks_mut(lit_row))
         .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
         .map(|(y, (((color, hits), lit), shadowed))| {
@@ -401,7 +412,9 @@ fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) ->
                     }
                 };
                 hits[x] = Some((instance, prim));
-                lit[x] = l;
+                if keep {
+                    lit[x] = l;
+                }
                 let albedo = scene.materials[scene.instances[instance as usize].material as usize];
                 let mut c = albedo * scene.ambient;
                 for (li, light) in scene.lights.iter().enumerate() {
@@ -458,7 +471,7 @@ fn trace(world: &World, camera: &Camera, shadow: Shadow, prev: Option<&Kept>) ->
         },
         camera: *camera,
         shadow,
-        lit,
+        lit: if keep { lit } else { Vec::new() },
         moving,
     })
 }
