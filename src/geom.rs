@@ -122,14 +122,16 @@ impl Prepared {
     ) -> LaneHits {
         let (kx, ky, kz) = axes.get();
         debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
-        let o = self.origin;
-        // Coordinate k of vertex i of every lane, relative to the origin.
-        let coord = |i: usize, k: usize| {
-            // SAFETY: an `AxisOrder` is a permutation of 0..3 (its two
-            // implementations are below and private to this module), so
-            // 3·i + k < 9 for i < 3.
-            F4::new(v.map(|t| unsafe { *t.get_unchecked(3 * i + k) })) - o[k]
+        let o = self.origin.to_array();
+        // Four floats holding vertex i of every lane, one load per lane
+        // (vertex 2 one lane on, within the triangle's nine), transposed:
+        // column `k + shift[i]` holds coordinate k of vertex i.
+        let shift = [0, 0, 1];
+        let cols = |first: usize| {
+            F4::transpose(v.map(|t| F4::load(t[first..first + 4].try_into().unwrap())))
         };
+        let cols = [cols(0), cols(3), cols(5)];
+        let coord = |i: usize, k: usize| cols[i][k + shift[i]] - o[k];
         // Vertices permuted so the direction's dominant axis is z, then
         // sheared along it onto the ray's xy plane.
         let (az, bz, cz) = (coord(0, kz), coord(1, kz), coord(2, kz));

@@ -53,6 +53,28 @@ mod imp {
             F4(sse!(_mm_set1_ps(x)))
         }
 
+        /// Four consecutive floats, in one (unaligned) load.
+        #[inline(always)]
+        pub fn load(a: &[f32; 4]) -> F4 {
+            // SAFETY: `a` is four readable floats; `loadu` takes any alignment.
+            F4(unsafe { _mm_loadu_ps(a.as_ptr()) })
+        }
+
+        /// The four rows' columns: lane `j` of column `c` is lane `c` of row `j`.
+        #[inline(always)]
+        pub fn transpose(r: [F4; 4]) -> [F4; 4] {
+            let lo01 = sse!(_mm_unpacklo_ps(r[0].0, r[1].0));
+            let lo23 = sse!(_mm_unpacklo_ps(r[2].0, r[3].0));
+            let hi01 = sse!(_mm_unpackhi_ps(r[0].0, r[1].0));
+            let hi23 = sse!(_mm_unpackhi_ps(r[2].0, r[3].0));
+            [
+                F4(sse!(_mm_movelh_ps(lo01, lo23))),
+                F4(sse!(_mm_movehl_ps(lo23, lo01))),
+                F4(sse!(_mm_movelh_ps(hi01, hi23))),
+                F4(sse!(_mm_movehl_ps(hi23, hi01))),
+            ]
+        }
+
         #[inline(always)]
         pub fn to_array(self) -> [f32; 4] {
             // SAFETY: `__m128` is 16 bytes holding four `f32`s, lane 0 first.
@@ -83,6 +105,14 @@ mod imp {
         #[inline(always)]
         pub fn trunc_small(self) -> F4 {
             F4(sse!(_mm_cvtepi32_ps(_mm_cvttps_epi32(self.0))))
+        }
+
+        /// [`Self::trunc_small`] as integers (`as i32` would add a range
+        /// check per lane).
+        #[inline(always)]
+        pub fn to_i32_small(self) -> [i32; 4] {
+            // SAFETY: `__m128i` is 16 bytes holding four `i32`s, lane 0 first.
+            unsafe { std::mem::transmute::<__m128i, [i32; 4]>(_mm_cvttps_epi32(self.0)) }
         }
     }
 
@@ -166,6 +196,16 @@ mod imp {
         }
 
         #[inline(always)]
+        pub fn load(a: &[f32; 4]) -> F4 {
+            F4(*a)
+        }
+
+        #[inline(always)]
+        pub fn transpose(r: [F4; 4]) -> [F4; 4] {
+            std::array::from_fn(|c| F4(std::array::from_fn(|j| r[j].0[c])))
+        }
+
+        #[inline(always)]
         pub fn to_array(self) -> [f32; 4] {
             self.0
         }
@@ -194,6 +234,11 @@ mod imp {
         #[inline(always)]
         pub fn trunc_small(self) -> F4 {
             F4(self.0.map(|x| x as i32 as f32))
+        }
+
+        #[inline(always)]
+        pub fn to_i32_small(self) -> [i32; 4] {
+            self.0.map(|x| x as i32)
         }
     }
 
@@ -326,5 +371,16 @@ mod tests {
     fn truncation_is_towards_zero() {
         let x = [2.75f32, -2.75, 15.0, 0.49];
         assert_eq!(F4::new(x).trunc_small().to_array(), [2.0, -2.0, 15.0, 0.0]);
+        assert_eq!(F4::new(x).to_i32_small(), [2, -2, 15, 0]);
+    }
+
+    #[test]
+    fn loads_and_transposes() {
+        let a: [f32; 16] = std::array::from_fn(|i| i as f32);
+        let rows: [F4; 4] =
+            std::array::from_fn(|j| F4::load(a[4 * j..4 * j + 4].try_into().unwrap()));
+        for (c, col) in F4::transpose(rows).into_iter().enumerate() {
+            assert_eq!(col.to_array(), std::array::from_fn(|j| a[4 * j + c]));
+        }
     }
 }

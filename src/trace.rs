@@ -968,8 +968,8 @@ impl<'a> Tracer<'a> {
         let (zero, last) = (F4::splat(0.0), F4::splat((self.n - 1) as f32));
         let x = (F4::splat(t_start) - base) * w.inv_scale[level];
         // NaN fails `>=` and becomes 0.
-        let idx = F4::select(x.ge(zero), x.min(last), zero).trunc_small();
-        let i = idx.to_array().map(|x| x as i32);
+        let x = F4::select(x.ge(zero), x.min(last), zero);
+        let (idx, i) = (x.trunc_small(), x.to_i32_small());
         let nn = self.n as i32;
         Frame {
             node,
