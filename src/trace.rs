@@ -257,65 +257,33 @@ struct Frame {
     t_end: f32,
 }
 
-/// Size of the ring of recently tested triangles (a power of two).
-pub(crate) const MAILBOX: usize = 8;
+/// Slots of the mailbox (a power of two). Callgrind, against a ring of the
+/// last 8: bunny camera hits 4.7% fewer instructions with 128 slots, 4.3%
+/// with 64, 2.6% with 16; 256 fewer than 128.
+const MAIL_SLOTS: usize = 128;
 
-/// Slots of the mailbox for assets with large leaves (a power of two).
-const MAIL_SLOTS: usize = 64;
-
-/// Leaves holding this many triangle references on average take the
-/// direct-mapped mailbox: there a ray tests dozens of triangles, and repeats
-/// across neighbouring leaves fall out of a ring of 8 before they recur.
+/// Leaves holding this many triangle references on average are tested out
+/// of line, in a loop compiled once per axis order: there a ray tests
+/// dozens of triangles.
 const LARGE_LEAF: u64 = 8;
 
-/// The triangles a ray tested recently.
-trait Mailbox {
-    fn new() -> Self;
-    /// Whether `prim` was tested recently; if not, records it (the caller
-    /// tests it before it leaves the leaf, unless an any-hit ends the walk).
-    fn seen(&mut self, prim: u32) -> bool;
-}
-
-/// The last `MAILBOX` triangles tested, in a ring (`u32::MAX` is empty).
-struct Ring {
-    ids: [u32; MAILBOX],
-    next: usize,
-}
-
-impl Mailbox for Ring {
-    #[inline(always)]
-    fn new() -> Self {
-        Ring {
-            ids: [u32::MAX; MAILBOX],
-            next: 0,
-        }
-    }
-
-    #[inline(always)]
-    fn seen(&mut self, prim: u32) -> bool {
-        if self.ids.contains(&prim) {
-            return true;
-        }
-        self.ids[self.next & (MAILBOX - 1)] = prim;
-        self.next += 1;
-        false
-    }
-}
-
-/// Triangles tested, one slot per `prim mod MAIL_SLOTS` (`u32::MAX` is
-/// empty): a repeat is missed only when another triangle took its slot.
-struct DirectMapped {
+/// The triangles a ray tested, one slot per `prim mod MAIL_SLOTS`
+/// (`u32::MAX` is empty): a repeat is missed only when another triangle
+/// took its slot.
+struct Mailbox {
     ids: [u32; MAIL_SLOTS],
 }
 
-impl Mailbox for DirectMapped {
+impl Mailbox {
     #[inline(always)]
     fn new() -> Self {
-        DirectMapped {
+        Mailbox {
             ids: [u32::MAX; MAIL_SLOTS],
         }
     }
 
+    /// Whether `prim` was tested; if not, records it (the caller tests it
+    /// before it leaves the leaf, unless an any-hit ends the walk).
     #[inline(always)]
     fn seen(&mut self, prim: u32) -> bool {
         let slot = &mut self.ids[prim as usize & (MAIL_SLOTS - 1)];
@@ -332,46 +300,43 @@ type Best = Option<(f32, u32, f32, f32)>;
 
 /// How a walk tests its leaves, chosen per asset by their mean size.
 trait LeafTests {
-    type Mail: Mailbox;
     fn test<const ANY: bool>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
-        mail: &mut Self::Mail,
+        mail: &mut Mailbox,
     ) -> bool;
 }
 
-/// Small leaves: the ring mailbox, tested in line in the walk.
+/// Small leaves: tested in line in the walk.
 struct SmallLeaves;
 
 impl LeafTests for SmallLeaves {
-    type Mail = Ring;
     #[inline(always)]
     fn test<const ANY: bool>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
-        mail: &mut Ring,
+        mail: &mut Mailbox,
     ) -> bool {
         t.leaf_loop::<ANY>(list, s, best, mail, s.pr.axis_order())
     }
 }
 
-/// Large leaves: the direct-mapped mailbox, and a loop compiled once per
-/// axis order (constant vertex offsets), out of line so the walk stays small.
+/// Large leaves: a loop compiled once per axis order (constant vertex
+/// offsets), out of line so the walk stays small.
 struct LargeLeaves;
 
 impl LeafTests for LargeLeaves {
-    type Mail = DirectMapped;
     #[inline(never)]
     fn test<const ANY: bool>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
-        mail: &mut DirectMapped,
+        mail: &mut Mailbox,
     ) -> bool {
         with_axes!(s.pr, |axes| t.leaf_loop::<ANY>(list, s, best, mail, axes))
     }
@@ -535,7 +500,7 @@ impl<'a> Tracer<'a> {
         leaf: usize,
         s: &Setup,
         best: &mut Best,
-        mail: &mut L::Mail,
+        mail: &mut Mailbox,
     ) -> bool {
         let v = &self.view;
         let (a, b) = (
@@ -558,7 +523,7 @@ impl<'a> Tracer<'a> {
         list: &[u32],
         s: &Setup,
         best: &mut Best,
-        mail: &mut impl Mailbox,
+        mail: &mut Mailbox,
         axes: impl AxisOrder,
     ) -> bool {
         let mut batch = [0u32; LANES];
@@ -861,7 +826,7 @@ impl<'a> Tracer<'a> {
         let mut sp = 0usize;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut best_t = f32::INFINITY; // in stepping units
-        let mut mail = L::Mail::new();
+        let mut mail = Mailbox::new();
         let (zero, nf4) = (F4::splat(0.0), F4::splat(n as f32));
         loop {
             if best_t + w.slack < f.t_cur {

@@ -110,6 +110,11 @@ pub const SHADOW_LIT: u32 = 2;
 /// Threads per workgroup side (8 × 8).
 pub const GROUP: u32 = 8;
 
+/// The shader's ring of the last triangles a ray tested (a power of two):
+/// an invocation's array, kept small where the CPU's 128 direct-mapped
+/// slots would spill out of registers.
+pub const MAILBOX: u32 = 8;
+
 /// One job's parameters: every buffer's device address and the frame's
 /// camera, lights and shadow mode.
 #[repr(C)]
@@ -346,7 +351,7 @@ pub fn glsl() -> String {
         ("SHADOW_NONE", SHADOW_NONE),
         ("SHADOW_BLOCKED", SHADOW_BLOCKED),
         ("SHADOW_LIT", SHADOW_LIT),
-        ("MAILBOX", crate::trace::MAILBOX as u32),
+        ("MAILBOX", MAILBOX),
     ];
     for (name, v) in uints {
         writeln!(s, "const uint {name} = {v}u;").unwrap();
