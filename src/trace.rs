@@ -75,17 +75,24 @@ impl Ray {
     /// Rejects rays no query can answer: a bad interval, a non-finite origin
     /// or direction, a zero direction.
     pub fn check(&self) -> Result<(), RayError> {
-        if !(self.tmin.is_finite() && self.tmin >= 0.0)
-            || self.tmax.is_nan()
-            || self.tmax < self.tmin
-        {
-            return Err(RayError::BadInterval);
-        }
+        self.check_interval()?;
         if !self.origin.is_finite() || !self.dir.is_finite() {
             return Err(RayError::NotFinite);
         }
         if self.dir == Vec3::ZERO {
             return Err(RayError::ZeroDirection);
+        }
+        Ok(())
+    }
+
+    /// The first of [`Self::check`]'s checks (the others are
+    /// [`Prepared::new`]'s too).
+    fn check_interval(&self) -> Result<(), RayError> {
+        if !(self.tmin.is_finite() && self.tmin >= 0.0)
+            || self.tmax.is_nan()
+            || self.tmax < self.tmin
+        {
+            return Err(RayError::BadInterval);
         }
         Ok(())
     }
@@ -149,7 +156,8 @@ struct Setup {
 }
 
 fn setup(ray: &Ray) -> Result<Setup, RayError> {
-    ray.check()?;
+    // Prepared::new refuses what the rest of `check` would.
+    ray.check_interval()?;
     let pr = Prepared::new(ray.origin, ray.dir)?;
     Ok(Setup {
         tmin: pr.to_internal_t(ray.tmin),
