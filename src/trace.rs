@@ -680,7 +680,10 @@ impl<'a> Tracer<'a> {
         // the root first, exactly and with the true direction: over a long
         // way the stepping direction's tiny substitutes would drift.
         let center = self.root_min + Vec3::splat(self.root_size * 0.5);
-        let (origin, t_shift) = if (line.origin - center).abs().max_element() > 4.0 * self.root_size
+        let (origin, t_shift) = if (line.origin - center)
+            .abs()
+            .cmpgt(Vec3::splat(4.0 * self.root_size))
+            .any()
         {
             let (o, t) = rebase(line.origin, line.dir, self.root_min, self.root_size)?;
             (o, t as f32)
@@ -707,7 +710,7 @@ impl<'a> Tracer<'a> {
         let root_min = self.root_min;
         let lo = (root_min - origin) * inv;
         let hi = (root_min + Vec3::splat(self.root_size) - origin) * inv;
-        if !(lo.min(hi).max_element() <= lo.max(hi).min_element()) {
+        if !(slab_entry(lo, hi) <= slab_exit(lo, hi)) {
             return None;
         }
         // Root frame.
@@ -729,15 +732,15 @@ impl<'a> Tracer<'a> {
                 (t_far, a_out) = (h, k);
             }
         }
-        w.slack = (t_shift.abs() + t_far.abs().max(t_near.abs())) * T_SLACK;
-        let mut t_start = t_near.max(line.tmin - t_shift - w.slack);
-        let mut t_end = t_far.min(line.tmax - t_shift + w.slack);
+        w.slack = (t_shift.abs() + max(t_far.abs(), t_near.abs())) * T_SLACK;
+        let mut t_start = max(t_near, line.tmin - t_shift - w.slack);
+        let mut t_end = min(t_far, line.tmax - t_shift + w.slack);
         let (from_inside, to_exit) = (t_start > t_near, t_end == t_far);
         if clip {
             let lo = (self.clip_min - origin) * inv;
             let hi = (self.clip_max - origin) * inv;
-            t_start = t_start.max(lo.min(hi).max_element() - w.slack);
-            t_end = t_end.min(lo.max(hi).min_element() + w.slack);
+            t_start = max(t_start, slab_entry(lo, hi) - w.slack);
+            t_end = min(t_end, slab_exit(lo, hi) + w.slack);
         }
         (t_start <= t_end).then_some(Start {
             inv,
@@ -980,6 +983,43 @@ fn prefetch(p: *const u8) {
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;
+}
+
+/// `b` if it exceeds `a`, else `a`: `f32::max` where `a` is never NaN (a NaN
+/// `b` gives `a`, as there), without the NaN handling that costs it several
+/// instructions. [`min`] likewise. (Equal zeros of either sign may give
+/// either; the walk only compares the results.)
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if b > a {
+        b
+    } else {
+        a
+    }
+}
+
+#[inline(always)]
+fn min(a: f32, b: f32) -> f32 {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// A slab test's entry `t` from the `t`s where the line crosses each axis's
+/// low and high planes (never NaN in the walk: finite differences times
+/// finite reciprocals), and its [`slab_exit`].
+#[inline(always)]
+fn slab_entry(lo: Vec3, hi: Vec3) -> f32 {
+    let near = |k: usize| min(lo[k], hi[k]);
+    max(max(near(0), near(1)), near(2))
+}
+
+#[inline(always)]
+fn slab_exit(lo: Vec3, hi: Vec3) -> f32 {
+    let far = |k: usize| max(lo[k], hi[k]);
+    min(min(far(0), far(1)), far(2))
 }
 
 /// A point on the ray `origin + t·dir` a few root sizes before the root box
