@@ -266,8 +266,8 @@ struct Frame {
 }
 
 /// Slots of the mailbox (a power of two). Callgrind, against a ring of the
-/// last 8: bunny camera hits 4.7% fewer instructions with 128 slots, 4.3%
-/// with 64, 2.6% with 16; 256 fewer than 128.
+/// last 8: bunny camera hits 5.4% fewer instructions with 128 slots, 5.1%
+/// with 64, 3.9% with 16; 256 counted more than 128.
 const MAIL_SLOTS: usize = 128;
 
 /// Leaves holding this many triangle references on average are tested out
