@@ -111,8 +111,8 @@ pub const SHADOW_LIT: u32 = 2;
 pub const GROUP: u32 = 8;
 
 /// The shader's ring of the last triangles a ray tested (a power of two):
-/// an invocation's array, kept small where the CPU's 128 direct-mapped
-/// slots would spill out of registers.
+/// an invocation's private array, kept small (the CPU's 128 direct-mapped
+/// slots would take 512 bytes of each invocation's memory; not tried).
 pub const MAILBOX: u32 = 8;
 
 /// One job's parameters: every buffer's device address and the frame's

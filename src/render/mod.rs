@@ -203,7 +203,7 @@ impl Sequence {
     /// the next call.
     pub fn render(&mut self, world: &World, camera: &Camera, shadow: Shadow) -> Result<&Frame> {
         let reuses = self.reuses(world);
-        let prev = (self.last.take()).filter(|k| {
+        let prev = self.last.take().filter(|k| {
             reuses && k.lit.len() == k.frame.hits.len() && k.camera == *camera && k.shadow == shadow
         });
         let kept = trace(world, camera, shadow, prev.as_ref(), reuses)?;
