@@ -3,7 +3,9 @@
 
 use glam::{DVec3, Vec3};
 
-use crate::lanes::{F4, LANES};
+#[cfg(target_arch = "x86_64")]
+use crate::lanes::F8;
+use crate::lanes::{Lanes, Mask, F4, LANES};
 
 /// A ray prepared for the watertight triangle test (Woop, Benthin, Wald 2013).
 ///
@@ -117,58 +119,129 @@ impl Prepared {
     #[inline(always)]
     pub(crate) fn intersect4(
         &self,
-        v: [&[f32; 9]; LANES],
+        v: [&[f32; 9]; 4],
         tmin: f32,
         tmax: f32,
         axes: impl AxisOrder,
-    ) -> LaneHits {
-        let (kx, ky, kz) = axes.get();
-        debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
-        let o = self.origin.to_array();
+    ) -> LaneHits<[f32; 4]> {
         // Four floats holding vertex i of every lane, one load per lane
         // (vertex 2 one lane on, within the triangle's nine), transposed:
         // column `k + shift[i]` holds coordinate k of vertex i.
-        let shift = [0, 0, 1];
         let cols = |first: usize| {
             F4::transpose(v.map(|t| F4::load(t[first..first + 4].try_into().unwrap())))
         };
-        let cols = [cols(0), cols(3), cols(5)];
-        let coord = |i: usize, k: usize| cols[i][k + shift[i]] - o[k];
+        self.intersect_columns([cols(0), cols(3), cols(5)], tmin, tmax, axes)
+    }
+
+    /// [`Self::intersect4`] for eight triangles.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn intersect8(
+        &self,
+        v: [&[f32; 9]; 8],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> LaneHits<[f32; 8]> {
+        #[inline(always)]
+        unsafe fn cols(v: &[&[f32; 9]; 8], first: usize) -> [F8; 4] {
+            let row = |j: usize| -> &[f32; 4] { v[j][first..first + 4].try_into().unwrap() };
+            // SAFETY: the caller vouches for AVX2.
+            unsafe {
+                F8::transposed([
+                    row(0),
+                    row(1),
+                    row(2),
+                    row(3),
+                    row(4),
+                    row(5),
+                    row(6),
+                    row(7),
+                ])
+            }
+        }
+        // SAFETY: the caller vouches for AVX2.
+        let cols = unsafe { [cols(&v, 0), cols(&v, 3), cols(&v, 5)] };
+        self.intersect_columns(cols, tmin, tmax, axes)
+    }
+
+    /// The lanes' tests from `cols[i]`, the transposed loads of four floats
+    /// from offset 0, 3 and 5 of every lane's triangle.
+    #[inline(always)]
+    fn intersect_columns<V: Lanes>(
+        &self,
+        cols: [[V; 4]; 3],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> LaneHits<V::Array> {
+        let (kx, ky, kz) = axes.get();
+        debug_assert_eq!((kx, ky, kz), (self.kx, self.ky, self.kz));
+        let zero = cols[0][0].splat_as(0.0);
+        // No closures or array maps make or take lanes here: each is a
+        // function of its own until inlined, and an [`F8`]'s intrinsics only
+        // inline into code compiled for AVX.
+        let o = self.origin;
+        let o = [zero.splat_as(o.x), zero.splat_as(o.y), zero.splat_as(o.z)];
+        let shift = [0, 0, 1];
+        macro_rules! coord {
+            ($i:expr, $k:expr) => {
+                cols[$i][$k + shift[$i]] - o[$k]
+            };
+        }
         // Vertices permuted so the direction's dominant axis is z, then
         // sheared along it onto the ray's xy plane.
-        let (az, bz, cz) = (coord(0, kz), coord(1, kz), coord(2, kz));
-        let ax = coord(0, kx) - self.sx * az;
-        let ay = coord(0, ky) - self.sy * az;
-        let bx = coord(1, kx) - self.sx * bz;
-        let by = coord(1, ky) - self.sy * bz;
-        let cx = coord(2, kx) - self.sx * cz;
-        let cy = coord(2, ky) - self.sy * cz;
+        let (sx, sy, sz) = (
+            zero.splat_as(self.sx),
+            zero.splat_as(self.sy),
+            zero.splat_as(self.sz),
+        );
+        let (az, bz, cz) = (coord!(0, kz), coord!(1, kz), coord!(2, kz));
+        let ax = coord!(0, kx) - sx * az;
+        let ay = coord!(0, ky) - sy * az;
+        let bx = coord!(1, kx) - sx * bz;
+        let by = coord!(1, ky) - sy * bz;
+        let cx = coord!(2, kx) - sx * cz;
+        let cy = coord!(2, ky) - sy * cz;
         let mut u = cx * by - cy * bx;
         let mut vv = ax * cy - ay * cx;
         let mut w = bx * ay - by * ax;
-        let zero = F4::splat(0.0);
         let on_edge = (u.eq(zero) | vv.eq(zero) | w.eq(zero)).bits();
         if on_edge != 0 {
             // Fall back to double precision on an exact zero so that the edge
             // functions' signs are exact (the paper's recommendation).
-            let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(F4::to_array);
-            let [mut uu, mut vvv, mut ww] = [u, vv, w].map(F4::to_array);
-            for j in (0..4).filter(|j| on_edge >> j & 1 == 1) {
-                let d = |x: [f32; 4]| x[j] as f64;
+            let (ax, ay, bx, by, cx, cy) = (
+                ax.to_array(),
+                ay.to_array(),
+                bx.to_array(),
+                by.to_array(),
+                cx.to_array(),
+                cy.to_array(),
+            );
+            let (mut uu, mut vvv, mut ww) = (u.to_array(), vv.to_array(), w.to_array());
+            let mut lanes = on_edge;
+            while lanes != 0 {
+                let j = lanes.trailing_zeros() as usize;
+                lanes &= lanes - 1;
+                let d = |x: V::Array| x[j] as f64;
                 let (axd, ayd, bxd, byd, cxd, cyd) = (d(ax), d(ay), d(bx), d(by), d(cx), d(cy));
                 uu[j] = (cxd * byd - cyd * bxd) as f32;
                 vvv[j] = (axd * cyd - ayd * cxd) as f32;
                 ww[j] = (bxd * ayd - byd * axd) as f32;
             }
-            (u, vv, w) = (F4::new(uu), F4::new(vvv), F4::new(ww));
+            (u, vv, w) = (zero.new_as(uu), zero.new_as(vvv), zero.new_as(ww));
         }
         let mixed =
             (u.lt(zero) | vv.lt(zero) | w.lt(zero)) & (u.gt(zero) | vv.gt(zero) | w.gt(zero));
         let det = u + vv + w;
-        let tt = u * (self.sz * az) + vv * (self.sz * bz) + w * (self.sz * cz);
-        let inv = 1.0 / det;
+        let tt = u * (sz * az) + vv * (sz * bz) + w * (sz * cz);
+        let inv = zero.splat_as(1.0) / det;
         let t = tt * inv;
-        let hit = (det.ne(zero) & t.ge(F4::splat(tmin)) & t.le(F4::splat(tmax))).and_not(mixed);
+        let hit =
+            (det.ne(zero) & t.ge(zero.splat_as(tmin)) & t.le(zero.splat_as(tmax))).and_not(mixed);
         LaneHits {
             hits: hit.bits(),
             t: t.to_array(),
@@ -178,14 +251,14 @@ impl Prepared {
     }
 }
 
-/// What [`Prepared::intersect4`] finds: bit `j` of `hits` is set when lane
-/// `j`'s triangle is hit, at `t[j]` with barycentrics `b1[j]`, `b2[j]` (the
-/// other lanes' values are meaningless).
-pub(crate) struct LaneHits {
+/// What a lane test finds: bit `j` of `hits` is set when lane `j`'s
+/// triangle is hit, at `t[j]` with barycentrics `b1[j]`, `b2[j]` (the other
+/// lanes' values are meaningless).
+pub(crate) struct LaneHits<A> {
     pub hits: u32,
-    pub t: [f32; LANES],
-    pub b1: [f32; LANES],
-    pub b2: [f32; LANES],
+    pub t: A,
+    pub b1: A,
+    pub b2: A,
 }
 
 /// The permutation `(kx, ky, kz)` of the watertight test: z is the ray's
@@ -416,7 +489,7 @@ mod tests {
     }
 
     #[test]
-    fn four_lanes_answer_bit_for_bit_as_scalar_code() {
+    fn lanes_answer_bit_for_bit_as_scalar_code() {
         // Rays aimed at a point of an edge of one lane's triangle (so that
         // lane's edge function is often exactly 0 in single precision and
         // takes the double-precision fallback while the others do not), and
@@ -429,7 +502,17 @@ mod tests {
             state ^= state << 17;
             state % m
         };
-        let (mut hits, mut on_edge, mut lanes_aimed) = (0, 0, [0; LANES]);
+        // Eight triangles: two batches of four, and one of eight where the
+        // CPU runs AVX2.
+        const N: usize = 8;
+        #[cfg(target_arch = "x86_64")]
+        let eight = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let eight = false;
+        if !eight {
+            eprintln!("no AVX2 here: eight-lane tests skipped");
+        }
+        let (mut hits, mut on_edge, mut lanes_aimed) = (0, 0, [0; N]);
         for i in 0..40_000 {
             let fine = i % 2 == 0;
             let mut coord = || {
@@ -439,10 +522,10 @@ mod tests {
                     below(5) as f32 - 2.0
                 }
             };
-            let tris: [[f32; 9]; LANES] = std::array::from_fn(|_| std::array::from_fn(|_| coord()));
+            let tris: [[f32; 9]; N] = std::array::from_fn(|_| std::array::from_fn(|_| coord()));
             let o = Vec3::new(coord(), coord(), coord()) * 2.0;
             let d = if fine {
-                let lane = below(LANES as u64) as usize;
+                let lane = below(N as u64) as usize;
                 lanes_aimed[lane] += 1;
                 let t = &tris[lane];
                 let e = below(3) as usize;
@@ -461,16 +544,26 @@ mod tests {
                 2 => (0.0, first * 0.75),
                 _ => (first * 1.25, 1e3),
             };
-            let h = r.intersect4(tris.each_ref(), tmin, tmax, r.axis_order());
+            let t = tris.each_ref();
+            let four = |h: [usize; 4]| r.intersect4(h.map(|j| t[j]), tmin, tmax, r.axis_order());
+            let (lo, hi) = (four([0, 1, 2, 3]), four([4, 5, 6, 7]));
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: only where the CPU runs AVX2.
+            let wide = eight.then(|| unsafe { r.intersect8(t, tmin, tmax, r.axis_order()) });
+            #[cfg(not(target_arch = "x86_64"))]
+            let wide: Option<LaneHits<[f32; 8]>> = None;
+            let bits = |x: (f32, f32, f32)| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()];
             for (j, tri) in tris.iter().enumerate() {
                 let one = scalar_reference(&r, tri, tmin, tmax);
-                let lane = (h.hits >> j & 1 == 1).then_some((h.t[j], h.b1[j], h.b2[j]));
-                let bits = |x: (f32, f32, f32)| [x.0.to_bits(), x.1.to_bits(), x.2.to_bits()];
-                assert_eq!(
-                    one.map(bits),
-                    lane.map(bits),
-                    "lane {j} of {tris:?}, ray {o} {d} [{tmin}, {tmax}]"
-                );
+                let h = if j < 4 { &lo } else { &hi };
+                let l = j % 4;
+                let lane = (h.hits >> l & 1 == 1).then_some((h.t[l], h.b1[l], h.b2[l]));
+                let msg = || format!("lane {j} of {tris:?}, ray {o} {d} [{tmin}, {tmax}]");
+                assert_eq!(one.map(bits), lane.map(bits), "four: {}", msg());
+                if let Some(h) = &wide {
+                    let lane = (h.hits >> j & 1 == 1).then_some((h.t[j], h.b1[j], h.b2[j]));
+                    assert_eq!(one.map(bits), lane.map(bits), "eight: {}", msg());
+                }
                 assert_eq!(r.intersect(tri, tmin, tmax).map(bits), one.map(bits));
                 hits += one.is_some() as usize;
                 // A hit with b1 or b2 = 0: an edge function was exactly 0.
@@ -481,7 +574,7 @@ mod tests {
             hits > 5_000 && on_edge > 500,
             "{hits} hits, {on_edge} on edges"
         );
-        assert!(lanes_aimed.iter().all(|&n| n > 4_000), "{lanes_aimed:?}");
+        assert!(lanes_aimed.iter().all(|&n| n > 2_000), "{lanes_aimed:?}");
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! expression computes on scalars; [`F4::min`] is defined by its compare
 //! (unlike `f32::min` where a lane is NaN or both are zeros).
 
-use std::ops::{Add, Div, Mul, Sub};
+use std::ops::{Add, BitAnd, BitOr, Div, Mul, Sub};
 
 /// The lanes of [`F4`].
 pub const LANES: usize = 4;
@@ -164,6 +164,120 @@ mod imp {
     }
     op!(M4, BitAnd, bitand, _mm_and_ps);
     op!(M4, BitOr, bitor, _mm_or_ps);
+
+    /// Eight lanes (AVX). A value exists only where the CPU runs AVX2: its
+    /// constructors are unsafe and every other operation starts from one.
+    #[derive(Clone, Copy)]
+    pub struct F8(__m256);
+
+    /// A lane mask of [`F8`].
+    #[derive(Clone, Copy)]
+    pub struct M8(__m256);
+
+    /// Calls AVX intrinsics on values that prove the CPU has them.
+    macro_rules! avx {
+        ($e:expr) => {
+            // SAFETY: an `F8` or `M8` exists only where the CPU runs AVX2.
+            unsafe { $e }
+        };
+    }
+
+    macro_rules! cmp8 {
+        ($($f:ident $pred:ident),*) => {$(
+            #[inline(always)]
+            pub fn $f(self, o: F8) -> M8 {
+                M8(avx!(_mm256_cmp_ps::<$pred>(self.0, o.0)))
+            }
+        )*};
+    }
+
+    impl F8 {
+        /// The columns of eight rows of four floats, `rows[j]` holding
+        /// lanes `j` and `j + 4` (see [`F4::transpose`]).
+        ///
+        /// # Safety
+        /// The CPU must run AVX2.
+        #[inline(always)]
+        pub unsafe fn transposed(rows: [&[f32; 4]; 8]) -> [F8; 4] {
+            // SAFETY: each row is four readable floats, `loadu` takes any
+            // alignment, and the caller vouches for AVX.
+            let r = unsafe {
+                [
+                    _mm256_loadu2_m128(rows[4].as_ptr(), rows[0].as_ptr()),
+                    _mm256_loadu2_m128(rows[5].as_ptr(), rows[1].as_ptr()),
+                    _mm256_loadu2_m128(rows[6].as_ptr(), rows[2].as_ptr()),
+                    _mm256_loadu2_m128(rows[7].as_ptr(), rows[3].as_ptr()),
+                ]
+            };
+            // Within each 128-bit half, as `F4::transpose` (`movelh` and
+            // `movehl` as shuffles).
+            let lo01 = avx!(_mm256_unpacklo_ps(r[0], r[1]));
+            let lo23 = avx!(_mm256_unpacklo_ps(r[2], r[3]));
+            let hi01 = avx!(_mm256_unpackhi_ps(r[0], r[1]));
+            let hi23 = avx!(_mm256_unpackhi_ps(r[2], r[3]));
+            [
+                F8(avx!(_mm256_shuffle_ps::<0x44>(lo01, lo23))),
+                F8(avx!(_mm256_shuffle_ps::<0xEE>(lo01, lo23))),
+                F8(avx!(_mm256_shuffle_ps::<0x44>(hi01, hi23))),
+                F8(avx!(_mm256_shuffle_ps::<0xEE>(hi01, hi23))),
+            ]
+        }
+
+        /// Every lane `x` (`self` only vouches for AVX).
+        #[inline(always)]
+        pub fn splat_as(self, x: f32) -> F8 {
+            F8(avx!(_mm256_set1_ps(x)))
+        }
+
+        /// The lanes `a` (`self` only vouches for AVX).
+        #[inline(always)]
+        pub fn new_as(self, a: [f32; 8]) -> F8 {
+            // SAFETY: `a` is eight readable floats; `loadu` takes any alignment.
+            F8(avx!(_mm256_loadu_ps(a.as_ptr())))
+        }
+
+        #[inline(always)]
+        pub fn to_array(self) -> [f32; 8] {
+            // SAFETY: `__m256` is 32 bytes holding eight `f32`s, lane 0 first.
+            unsafe { std::mem::transmute::<__m256, [f32; 8]>(self.0) }
+        }
+
+        // The predicates of the SSE compares: ordered, and `ne` unordered.
+        cmp8!(lt _CMP_LT_OQ, gt _CMP_GT_OQ, le _CMP_LE_OQ, ge _CMP_GE_OQ,
+            eq _CMP_EQ_OQ, ne _CMP_NEQ_UQ);
+    }
+
+    impl M8 {
+        /// Lane `j` set is bit `j`.
+        #[inline(always)]
+        pub fn bits(self) -> u32 {
+            avx!(_mm256_movemask_ps(self.0)) as u32
+        }
+
+        /// `self & !o`.
+        #[inline(always)]
+        pub fn and_not(self, o: M8) -> M8 {
+            M8(avx!(_mm256_andnot_ps(o.0, self.0)))
+        }
+    }
+
+    macro_rules! op8 {
+        ($ty:ident, $tr:ident, $f:ident, $intr:ident) => {
+            impl std::ops::$tr for $ty {
+                type Output = $ty;
+                #[inline(always)]
+                fn $f(self, o: $ty) -> $ty {
+                    $ty(avx!($intr(self.0, o.0)))
+                }
+            }
+        };
+    }
+    op8!(F8, Add, add, _mm256_add_ps);
+    op8!(F8, Sub, sub, _mm256_sub_ps);
+    op8!(F8, Mul, mul, _mm256_mul_ps);
+    op8!(F8, Div, div, _mm256_div_ps);
+    op8!(M8, BitAnd, bitand, _mm256_and_ps);
+    op8!(M8, BitOr, bitor, _mm256_or_ps);
 }
 
 #[cfg(not(target_arch = "x86_64"))]
@@ -291,6 +405,8 @@ mod imp {
 }
 
 pub use imp::{F4, M4};
+#[cfg(target_arch = "x86_64")]
+pub use imp::{F8, M8};
 
 /// Lets `F4 op f32` read as it does on scalars.
 macro_rules! scalar_op {
@@ -315,6 +431,90 @@ scalar_op!(Add, add);
 scalar_op!(Sub, sub);
 scalar_op!(Mul, mul);
 scalar_op!(Div, div);
+
+/// Lanes that code generic over the width computes with ([`F4`], and
+/// [`F8`] where AVX2 runs). Constructors take a value of the same kind,
+/// which vouches for its instructions.
+pub trait Lanes:
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self>
+{
+    type Mask: Mask;
+    /// The lanes as floats, lane 0 first.
+    type Array: Copy + std::ops::Index<usize, Output = f32> + std::ops::IndexMut<usize>;
+    fn splat_as(self, x: f32) -> Self;
+    fn new_as(self, a: Self::Array) -> Self;
+    fn to_array(self) -> Self::Array;
+    fn lt(self, o: Self) -> Self::Mask;
+    fn gt(self, o: Self) -> Self::Mask;
+    fn le(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn eq(self, o: Self) -> Self::Mask;
+    fn ne(self, o: Self) -> Self::Mask;
+}
+
+/// A lane mask of [`Lanes`].
+pub trait Mask: Copy + BitAnd<Output = Self> + BitOr<Output = Self> {
+    /// Lane `j` set is bit `j`.
+    fn bits(self) -> u32;
+    /// `self & !o`.
+    fn and_not(self, o: Self) -> Self;
+}
+
+/// Implements [`Lanes`] and [`Mask`] by the types' own methods.
+macro_rules! lanes {
+    ($f:ident, $m:ident, $n:literal) => {
+        impl Lanes for $f {
+            type Mask = $m;
+            type Array = [f32; $n];
+            #[inline(always)]
+            fn splat_as(self, x: f32) -> $f {
+                $f::splat_as(self, x)
+            }
+            #[inline(always)]
+            fn new_as(self, a: [f32; $n]) -> $f {
+                $f::new_as(self, a)
+            }
+            #[inline(always)]
+            fn to_array(self) -> [f32; $n] {
+                $f::to_array(self)
+            }
+            lanes!(@cmp $f, $m; lt gt le ge eq ne);
+        }
+        impl Mask for $m {
+            #[inline(always)]
+            fn bits(self) -> u32 {
+                $m::bits(self)
+            }
+            #[inline(always)]
+            fn and_not(self, o: $m) -> $m {
+                $m::and_not(self, o)
+            }
+        }
+    };
+    (@cmp $f:ident, $m:ident; $($c:ident)*) => {$(
+        #[inline(always)]
+        fn $c(self, o: $f) -> $m {
+            $f::$c(self, o)
+        }
+    )*};
+}
+lanes!(F4, M4, 4);
+#[cfg(target_arch = "x86_64")]
+lanes!(F8, M8, 8);
+
+impl F4 {
+    /// [`F4::splat`], as [`Lanes`] spells it.
+    #[inline(always)]
+    pub fn splat_as(self, x: f32) -> F4 {
+        F4::splat(x)
+    }
+
+    /// [`F4::new`], as [`Lanes`] spells it.
+    #[inline(always)]
+    pub fn new_as(self, a: [f32; 4]) -> F4 {
+        F4::new(a)
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -381,6 +581,29 @@ mod tests {
             std::array::from_fn(|j| F4::load(a[4 * j..4 * j + 4].try_into().unwrap()));
         for (c, col) in F4::transpose(rows).into_iter().enumerate() {
             assert_eq!(col.to_array(), std::array::from_fn(|j| a[4 * j + c]));
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn eight_lanes_load_and_transpose() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 here: skipped");
+            return;
+        }
+        let a: [f32; 32] = std::array::from_fn(|i| i as f32);
+        let rows = std::array::from_fn(|j| a[4 * j..4 * j + 4].try_into().unwrap());
+        // SAFETY: the CPU runs AVX2.
+        let cols = unsafe { F8::transposed(rows) };
+        for (c, col) in cols.into_iter().enumerate() {
+            assert_eq!(col.to_array(), std::array::from_fn(|j| a[4 * j + c]));
+            let m = col.lt(col.splat_as(16.0)).bits();
+            assert_eq!(
+                m,
+                (0..8)
+                    .map(|j| ((a[4 * j + c] < 16.0) as u32) << j)
+                    .sum::<u32>()
+            );
         }
     }
 }

@@ -32,8 +32,8 @@ use std::mem::MaybeUninit;
 use glam::Vec3;
 
 use crate::format::{AssetView, MAX_DEPTH};
-use crate::geom::{with_axes, AxisOrder, Prepared, RayError};
-use crate::lanes::{F4, LANES, M4};
+use crate::geom::{with_axes, AxisOrder, LaneHits, Prepared, RayError};
+use crate::lanes::{F4, M4};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
 use crate::solid::SolidShafts;
 
@@ -217,6 +217,24 @@ pub struct Tracer<'a> {
     /// outwards): exact walks start and end where the line crosses them.
     clip_min: Vec3,
     clip_max: Vec3,
+    /// Whether the CPU runs x86-64-v3 code (AVX2, BMI, LZCNT).
+    #[cfg(target_arch = "x86_64")]
+    v3: bool,
+}
+
+/// Whether walks use their x86-64-v3 code: where the CPU runs it, unless
+/// `LINESPACE_ISA=x86-64-v2` pins the baseline (to compare the two). The
+/// features are those every `#[target_feature]` here enables.
+#[cfg(target_arch = "x86_64")]
+fn runs_v3() -> bool {
+    static V3: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *V3.get_or_init(|| {
+        std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("bmi1")
+            && std::arch::is_x86_feature_detected!("bmi2")
+            && std::arch::is_x86_feature_detected!("lzcnt")
+            && std::env::var_os("LINESPACE_ISA").is_none_or(|v| v != "x86-64-v2")
+    })
 }
 
 /// How far the clipping box lies outside the mesh's bounds, in root sizes:
@@ -308,12 +326,13 @@ type Best = Option<(f32, u32, f32, f32)>;
 
 /// How a walk tests its leaves, chosen per asset by their mean size.
 trait LeafTests {
-    fn test<const ANY: bool>(
+    fn test<const ANY: bool, W: Width>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
+        width: W,
     ) -> bool;
 }
 
@@ -322,14 +341,15 @@ struct SmallLeaves;
 
 impl LeafTests for SmallLeaves {
     #[inline(always)]
-    fn test<const ANY: bool>(
+    fn test<const ANY: bool, W: Width>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
+        width: W,
     ) -> bool {
-        t.leaf_loop::<ANY>(list, s, best, mail, s.pr.axis_order())
+        t.leaf_loop::<ANY, W>(list, s, best, mail, s.pr.axis_order(), width)
     }
 }
 
@@ -338,15 +358,124 @@ impl LeafTests for SmallLeaves {
 struct LargeLeaves;
 
 impl LeafTests for LargeLeaves {
+    #[inline(always)]
+    fn test<const ANY: bool, W: Width>(
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+        width: W,
+    ) -> bool {
+        width.large_leaf::<ANY>(t, list, s, best, mail)
+    }
+}
+
+/// The most triangles one batch of a leaf's tests holds.
+const MAX_BATCH: usize = 8;
+
+/// How many of a leaf's triangles are tested at once, with which
+/// instructions.
+trait Width: Copy {
+    /// At most [`MAX_BATCH`].
+    const N: usize;
+    type Lanes: std::ops::Index<usize, Output = f32>;
+    /// The tests of the first [`Self::N`] triangles of `batch` (see
+    /// [`Prepared::intersect4`]).
+    fn intersect(
+        self,
+        pr: &Prepared,
+        tris: &[[f32; 9]],
+        batch: &[u32; MAX_BATCH],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> LaneHits<Self::Lanes>;
+    /// [`Tracer::large_leaf`] in a function of its own, compiled for this
+    /// width's instructions.
+    fn large_leaf<const ANY: bool>(
+        self,
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+    ) -> bool;
+}
+
+/// Four lanes: SSE, which every x86-64 CPU runs.
+#[derive(Clone, Copy)]
+struct Four;
+
+impl Width for Four {
+    const N: usize = 4;
+    type Lanes = [f32; 4];
+    #[inline(always)]
+    fn intersect(
+        self,
+        pr: &Prepared,
+        tris: &[[f32; 9]],
+        batch: &[u32; MAX_BATCH],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> LaneHits<[f32; 4]> {
+        // Element by element: the batch was just written one element at a
+        // time, and a wide load of it would wait for those stores.
+        pr.intersect4(
+            std::array::from_fn(|j| &tris[batch[j] as usize]),
+            tmin,
+            tmax,
+            axes,
+        )
+    }
     #[inline(never)]
-    fn test<const ANY: bool>(
+    fn large_leaf<const ANY: bool>(
+        self,
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
     ) -> bool {
-        with_axes!(s.pr, |axes| t.leaf_loop::<ANY>(list, s, best, mail, axes))
+        t.large_leaf::<ANY, Four>(list, s, best, mail, self)
+    }
+}
+
+/// Eight lanes (AVX2); a value exists only where the CPU runs AVX2.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Eight(());
+
+#[cfg(target_arch = "x86_64")]
+impl Width for Eight {
+    const N: usize = 8;
+    type Lanes = [f32; 8];
+    #[inline(always)]
+    fn intersect(
+        self,
+        pr: &Prepared,
+        tris: &[[f32; 9]],
+        batch: &[u32; MAX_BATCH],
+        tmin: f32,
+        tmax: f32,
+        axes: impl AxisOrder,
+    ) -> LaneHits<[f32; 8]> {
+        let v = std::array::from_fn(|j| &tris[batch[j] as usize]);
+        // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+        unsafe { pr.intersect8(v, tmin, tmax, axes) }
+    }
+    #[inline(always)]
+    fn large_leaf<const ANY: bool>(
+        self,
+        t: &Tracer<'_>,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+    ) -> bool {
+        // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+        unsafe { t.large_leaf_v3::<ANY>(list, s, best, mail, self) }
     }
 }
 
@@ -426,7 +555,20 @@ impl<'a> Tracer<'a> {
             margin,
             clip_min: Vec3::from(h.bounds_min.map(|b| widened(b, -pad))),
             clip_max: Vec3::from(h.bounds_max.map(|b| widened(b, pad))),
+            #[cfg(target_arch = "x86_64")]
+            v3: runs_v3(),
         }
+    }
+
+    /// Walks with the code compiled for the build's target (x86-64-v2) even
+    /// where the CPU runs x86-64-v3, as `LINESPACE_ISA=x86-64-v2` does for
+    /// every tracer: the answers are the same, bit for bit.
+    pub fn baseline_isa(mut self) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.v3 = false;
+        }
+        self
     }
 
     /// Lets [`Shadow::Solid`] queries use `solid` (built for this asset).
@@ -488,10 +630,10 @@ impl<'a> Tracer<'a> {
     fn brute<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
         let mut best = None;
         let count = self.view.triangles.len() as u32;
-        for first in (0..count).step_by(LANES) {
+        for first in (0..count).step_by(Four::N) {
             // A short last batch repeats the last triangle.
             let batch = std::array::from_fn(|j| (first + j as u32).min(count - 1));
-            if self.test_batch::<ANY>(&batch, s, &mut best, s.pr.axis_order()) {
+            if self.test_batch::<ANY, Four>(&batch, s, &mut best, s.pr.axis_order(), Four) {
                 break;
             }
         }
@@ -503,12 +645,13 @@ impl<'a> Tracer<'a> {
     /// that a ray does not test one twice in a row of cells (a repeat test
     /// could not change the answer: `tmax` only shrinks).
     #[inline(always)]
-    fn leaf<const ANY: bool, L: LeafTests>(
+    fn leaf<const ANY: bool, L: LeafTests, W: Width>(
         &self,
         leaf: usize,
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
+        width: W,
     ) -> bool {
         let v = &self.view;
         let (a, b) = (
@@ -519,22 +662,53 @@ impl<'a> Tracer<'a> {
         if self.prefetch {
             prefetch_triangles(v.triangles, list);
         }
-        L::test::<ANY>(self, list, s, best, mail)
+        L::test::<ANY, W>(self, list, s, best, mail, width)
+    }
+
+    /// [`LargeLeaves`]' tests of `list`: compiled once per axis order.
+    #[inline(always)]
+    fn large_leaf<const ANY: bool, W: Width>(
+        &self,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+        width: W,
+    ) -> bool {
+        with_axes!(s.pr, |axes| self
+            .leaf_loop::<ANY, W>(list, s, best, mail, axes, width))
+    }
+
+    /// [`Self::large_leaf`] compiled for x86-64-v3.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
+    #[inline(never)]
+    fn large_leaf_v3<const ANY: bool>(
+        &self,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+        width: Eight,
+    ) -> bool {
+        self.large_leaf::<ANY, Eight>(list, s, best, mail, width)
     }
 
     /// The triangle tests of one leaf's `list`, with the ray's axis order,
-    /// [`LANES`] at a time (see [`Prepared::intersect4`]; a short last
-    /// batch repeats its last triangle).
+    /// [`Width::N`] at a time (see [`Prepared::intersect4`]). A short last
+    /// batch repeats its last triangle; one of at most four is tested four
+    /// wide, which costs less than eight lanes.
     #[inline(always)]
-    fn leaf_loop<const ANY: bool>(
+    fn leaf_loop<const ANY: bool, W: Width>(
         &self,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
         axes: impl AxisOrder,
+        width: W,
     ) -> bool {
-        let mut batch = [0u32; LANES];
+        let mut batch = [0u32; MAX_BATCH];
         let mut k = 0;
         for &prim in list {
             if mail.seen(prim) {
@@ -542,8 +716,8 @@ impl<'a> Tracer<'a> {
             }
             batch[k] = prim;
             k += 1;
-            if k == LANES {
-                if self.test_batch::<ANY>(&batch, s, best, axes) {
+            if k == W::N {
+                if self.test_batch::<ANY, W>(&batch, s, best, axes, width) {
                     return true;
                 }
                 k = 0;
@@ -553,27 +727,28 @@ impl<'a> Tracer<'a> {
             return false;
         }
         let last = batch[k - 1];
-        batch[k..].fill(last);
-        self.test_batch::<ANY>(&batch, s, best, axes)
+        if W::N > Four::N && k <= Four::N {
+            batch[k..Four::N].fill(last);
+            return self.test_batch::<ANY, Four>(&batch, s, best, axes, Four);
+        }
+        batch[k..W::N].fill(last);
+        self.test_batch::<ANY, W>(&batch, s, best, axes, width)
     }
 
     /// Tests `batch`'s triangles together, keeping the closest hit (ties:
     /// lowest index); all are tested against the `tmax` of the batch's
     /// start, which picks the same hit as testing them one by one.
     #[inline(always)]
-    fn test_batch<const ANY: bool>(
+    fn test_batch<const ANY: bool, W: Width>(
         &self,
-        batch: &[u32; LANES],
+        batch: &[u32; MAX_BATCH],
         s: &Setup,
         best: &mut Best,
         axes: impl AxisOrder,
+        width: W,
     ) -> bool {
         let tmax = best.map_or(s.tmax, |b| b.0);
-        // Element by element: the batch was just written one element at a
-        // time, and a wide load of it would wait for those stores.
-        let tris: [&[f32; 9]; LANES] =
-            std::array::from_fn(|j| &self.view.triangles[batch[j] as usize]);
-        let h = s.pr.intersect4(tris, s.tmin, tmax, axes);
+        let h = width.intersect(&s.pr, self.view.triangles, batch, s.tmin, tmax, axes);
         let mut hits = h.hits;
         while hits != 0 {
             let j = hits.trailing_zeros() as usize;
@@ -645,10 +820,37 @@ impl<'a> Tracer<'a> {
     /// The tree walk; an `early` answer ends it as a hit with `prim = u32::MAX`.
     fn walk<const ANY: bool>(&self, s: &Setup, early: Early) -> Option<(f32, u32, f32, f32)> {
         if self.large_leaves {
-            self.walk_with::<ANY, LargeLeaves>(s, early)
+            self.walk_isa::<ANY, LargeLeaves>(s, early)
         } else {
-            self.walk_with::<ANY, SmallLeaves>(s, early)
+            self.walk_isa::<ANY, SmallLeaves>(s, early)
         }
+    }
+
+    #[inline(always)]
+    fn walk_isa<const ANY: bool, L: LeafTests>(
+        &self,
+        s: &Setup,
+        early: Early,
+    ) -> Option<(f32, u32, f32, f32)> {
+        #[cfg(target_arch = "x86_64")]
+        if self.v3 {
+            // SAFETY: `v3` is set only where the CPU runs x86-64-v3.
+            return unsafe { self.walk_v3::<ANY, L>(s, early) };
+        }
+        self.walk_with::<ANY, L, Four>(s, early, Four)
+    }
+
+    /// [`Self::walk_with`] compiled for x86-64-v3 (AVX2 and its
+    /// companions), testing triangles eight at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
+    #[inline(never)]
+    fn walk_v3<const ANY: bool, L: LeafTests>(
+        &self,
+        s: &Setup,
+        early: Early,
+    ) -> Option<(f32, u32, f32, f32)> {
+        self.walk_with::<ANY, L, Eight>(s, early, Eight(()))
     }
 
     /// Where a walk along `line` starts: the stepping constants (into `w`),
@@ -758,10 +960,12 @@ impl<'a> Tracer<'a> {
     }
 
     /// [`Self::walk`] with the leaf tests `L`.
-    fn walk_with<const ANY: bool, L: LeafTests>(
+    #[inline(always)]
+    fn walk_with<const ANY: bool, L: LeafTests, W: Width>(
         &self,
         s: &Setup,
         early: Early,
+        width: W,
     ) -> Option<(f32, u32, f32, f32)> {
         let n = self.n;
         let use_ls = self.accel == Accel::LineSpace;
@@ -876,7 +1080,7 @@ impl<'a> Tracer<'a> {
                     + word.rank
                     + (word.bits & (b - 1)).count_ones();
                 if sp + 1 == self.depth {
-                    if self.leaf::<ANY, L>(child as usize, s, &mut best, &mut mail) {
+                    if self.leaf::<ANY, L, W>(child as usize, s, &mut best, &mut mail, width) {
                         return best;
                     }
                     if let Some(b) = best {

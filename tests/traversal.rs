@@ -45,11 +45,25 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     let ls = Tracer::new(v, Accel::LineSpace);
     let tree = Tracer::new(v, Accel::Tree);
     let brute = Tracer::new(v, Accel::Brute);
+    // Where the CPU runs x86-64-v3, `ls` walks with that code; the
+    // baseline's must answer the same, bit for bit.
+    let base = Tracer::new(v, Accel::LineSpace).baseline_isa();
     let results: Vec<(bool, bool, bool)> = rays
         .par_iter()
         .map(|(kind, r)| {
             let reference = brute.closest_hit(r).unwrap();
-            let a = !same_hit(ls.closest_hit(r).unwrap(), reference);
+            let hit = ls.closest_hit(r).unwrap();
+            assert_eq!(
+                hit,
+                base.closest_hit(r).unwrap(),
+                "{kind}: {r:?}: baseline ISA"
+            );
+            assert_eq!(
+                ls.any_hit(r).unwrap(),
+                base.any_hit(r).unwrap(),
+                "{kind}: {r:?}"
+            );
+            let a = !same_hit(hit, reference);
             let t = !same_hit(tree.closest_hit(r).unwrap(), reference);
             let any = ls.any_hit(r).unwrap() != reference.is_some()
                 || tree.any_hit(r).unwrap() != reference.is_some();
