@@ -50,8 +50,14 @@ struct Rate {
     hits: usize,
 }
 
-fn rate(rays: &[Ray], f: impl Fn(&Ray) -> bool + Sync, threads: bool) -> Rate {
-    let run = || -> (Duration, usize) {
+/// A query of one ray: hit or not.
+type Query<'q> = &'q (dyn Fn(&Ray) -> bool + Sync);
+
+/// Each query's best of five passes over `rays`, after a warm-up pass
+/// each; the passes of the queries alternate, so that a burst of other
+/// load on the machine slows them alike.
+fn rates<const N: usize>(rays: &[Ray], queries: [Query; N], threads: bool) -> [Rate; N] {
+    let run = |f: Query| -> (Duration, usize) {
         let t = Instant::now();
         let hits = if threads {
             rays.par_iter().filter(|r| f(r)).count()
@@ -60,18 +66,21 @@ fn rate(rays: &[Ray], f: impl Fn(&Ray) -> bool + Sync, threads: bool) -> Rate {
         };
         (t.elapsed(), hits)
     };
-    run(); // warm-up
-    let mut best = Duration::MAX;
-    let mut hits = 0;
-    for _ in 0..3 {
-        let (d, h) = run();
-        best = best.min(d);
-        hits = h;
+    let mut best = [Duration::MAX; N];
+    let mut hits = [0; N];
+    for round in 0..6 {
+        for (j, f) in queries.iter().enumerate() {
+            let (d, h) = run(*f);
+            if round > 0 {
+                best[j] = best[j].min(d);
+            }
+            hits[j] = h;
+        }
     }
-    Rate {
-        mrays: rays.len() as f64 / best.as_secs_f64() / 1e6,
-        hits,
-    }
+    std::array::from_fn(|j| Rate {
+        mrays: rays.len() as f64 / best[j].as_secs_f64() / 1e6,
+        hits: hits[j],
+    })
 }
 
 fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
@@ -161,10 +170,11 @@ fn main() {
         );
     }
     println!("\n## Rays (Mrays/s; camera 640×480 closest hit, shadow rays any hit)\n");
+    println!("Line space, x86-64-v2: the same walk compiled for the build's target only, as on a CPU without AVX2 (where this one lacks it, the same code as the line space column).\n");
     println!(
-        "| asset | rays | threads | line space | tree only | brute force | line space / tree |"
+        "| asset | rays | threads | line space | tree only | brute force | line space / tree | line space, x86-64-v2 | line space / x86-64-v2 |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for (name, a) in &assets {
         let cam = camera_rays(a, 640, 480);
         let shadow = shadow_rays(a, &cam);
@@ -172,6 +182,7 @@ fn main() {
         let ls = Tracer::new(v, Accel::LineSpace);
         let tree = Tracer::new(v, Accel::Tree);
         let brute = Tracer::new(v, Accel::Brute);
+        let base = Tracer::new(v, Accel::LineSpace).baseline_isa();
         for (kind, rays, any) in [("camera", &cam, false), ("shadow", &shadow, true)] {
             let q = |t: &Tracer, r: &Ray| {
                 if any {
@@ -181,9 +192,13 @@ fn main() {
                 }
             };
             for threads in [false, true] {
-                let a = rate(rays, |r| q(&ls, r), threads);
-                let b = rate(rays, |r| q(&tree, r), threads);
+                let [a, b, c] = rates(
+                    rays,
+                    [&|r| q(&ls, r), &|r| q(&tree, r), &|r| q(&base, r)],
+                    threads,
+                );
                 assert_eq!(a.hits, b.hits, "line space and tree disagree");
+                assert_eq!(a.hits, c.hits, "the two instruction sets disagree");
                 let brute_s = if threads {
                     "".to_string()
                 } else {
@@ -193,7 +208,7 @@ fn main() {
                         .step_by((rays.len() / 300).max(1))
                         .copied()
                         .collect();
-                    let b = rate(&sample, |r| q(&brute, r), false);
+                    let [b] = rates(&sample, [&|r| q(&brute, r)], false);
                     let l = sample.iter().filter(|r| q(&ls, r)).count();
                     assert_eq!(
                         l, b.hits,
@@ -202,7 +217,7 @@ fn main() {
                     format!("{:.4}", b.mrays)
                 };
                 println!(
-                    "| {name} | {kind} ({}, {} hit) | {} | **{:.2}** | {:.2} | {brute_s} | {:.2} |",
+                    "| {name} | {kind} ({}, {} hit) | {} | **{:.2}** | {:.2} | {brute_s} | {:.2} | {:.2} | {:.2} |",
                     rays.len(),
                     a.hits,
                     if threads {
@@ -212,7 +227,9 @@ fn main() {
                     },
                     a.mrays,
                     b.mrays,
-                    a.mrays / b.mrays
+                    a.mrays / b.mrays,
+                    c.mrays,
+                    a.mrays / c.mrays
                 );
             }
         }
