@@ -981,7 +981,10 @@ fn main() {
         results.iter().flat_map(f).collect()
     };
     table(
-        &format!("Build ({threads} threads for every build)"),
+        &format!(
+            "Build ({threads} threads for every build; our walks: {})",
+            linespace::trace::walk_isa()
+        ),
         &[
             "scene",
             "triangles",

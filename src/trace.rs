@@ -222,6 +222,16 @@ pub struct Tracer<'a> {
     v3: bool,
 }
 
+/// The instruction set new tracers walk with: `x86-64-v3` where the CPU
+/// runs it (unless `LINESPACE_ISA=x86-64-v2`), else the build's target
+/// (`x86-64-v2`, or the architecture's name elsewhere), for reports.
+pub fn walk_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    return if runs_v3() { "x86-64-v3" } else { "x86-64-v2" };
+    #[cfg(not(target_arch = "x86_64"))]
+    return std::env::consts::ARCH;
+}
+
 /// Whether walks use their x86-64-v3 code: where the CPU runs it, unless
 /// `LINESPACE_ISA=x86-64-v2` pins the baseline (to compare the two). The
 /// features are those every `#[target_feature]` here enables.

@@ -89,6 +89,8 @@ pub struct Probe {
     pub camera_rays: usize,
     pub shadow_rays: usize,
     pub rounds: usize,
+    /// [`crate::trace::walk_isa`].
+    pub isa: &'static str,
 }
 
 /// What `lsbake tune` reports: the trials, fastest first, and the settings
@@ -219,6 +221,7 @@ pub fn tune(
             camera_rays: camera.len(),
             shadow_rays: shadow.len(),
             rounds,
+            isa: crate::trace::walk_isa(),
         },
         trials,
         skipped,

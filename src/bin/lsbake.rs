@@ -183,13 +183,14 @@ fn run_tune(a: TuneArgs) -> Result<String> {
     let mut o = String::new();
     writeln!(
         o,
-        "{}: {} camera rays ({}) and {} shadow rays, one thread, each pass the best of {} interleaved rounds",
+        "{}: {} camera rays ({}) and {} shadow rays, one thread ({}), each pass the best of {} interleaved rounds",
         a.mesh.display(),
         r.probe.camera_rays,
         a.rays
             .as_ref()
             .map_or("six views".into(), |f| format!("from {}", f.display())),
         r.probe.shadow_rays,
+        r.probe.isa,
         r.probe.rounds
     )?;
     writeln!(

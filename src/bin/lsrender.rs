@@ -491,6 +491,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         "tlas": format!("{:?}", a.scene_args.tlas_kind()).to_lowercase(),
         "shadows": a.shadows.to_string(),
         "threads": rayon::current_num_threads(),
+        "isa": linespace::trace::walk_isa(),
         "width": w,
         "height": h,
         "instances": scene.instances.len(),
@@ -593,11 +594,12 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
         f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3, f(&i["solid_shafts"]) * 1e3
     );
     println!(
-        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads{}",
+        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads ({}){}",
         f(&s["render_seconds"]) * 1e3,
         f(&s["frames_per_second"]),
         f(&s["mrays_per_second"]),
         s["threads"],
+        s["isa"].as_str().unwrap_or(""),
         if s["reuse"].as_bool() == Some(true) && frames > 1 {
             format!(
                 ", {:.1}% of pixels reused from the frame before",
