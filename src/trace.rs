@@ -375,9 +375,15 @@ impl LeafTests for LargeLeaves {
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
-        width: W,
+        _: W,
     ) -> bool {
-        width.large_leaf::<ANY>(t, list, s, best, mail)
+        #[cfg(target_arch = "x86_64")]
+        if W::V3 {
+            // SAFETY: only `Eight` sets `V3`, and one exists only where the
+            // CPU runs AVX2.
+            return unsafe { t.large_leaf_v3::<ANY>(list, s, best, mail) };
+        }
+        t.large_leaf_base::<ANY>(list, s, best, mail)
     }
 }
 
@@ -389,6 +395,8 @@ const MAX_BATCH: usize = 8;
 trait Width: Copy {
     /// At most [`MAX_BATCH`].
     const N: usize;
+    /// Whether this width's code is compiled for x86-64-v3 ([`Eight`]).
+    const V3: bool;
     type Lanes: std::ops::Index<usize, Output = f32>;
     /// The tests of the first [`Self::N`] triangles of `batch` (see
     /// [`Prepared::intersect4`]).
@@ -401,16 +409,6 @@ trait Width: Copy {
         tmax: f32,
         axes: impl AxisOrder,
     ) -> LaneHits<Self::Lanes>;
-    /// [`Tracer::large_leaf`] in a function of its own, compiled for this
-    /// width's instructions.
-    fn large_leaf<const ANY: bool>(
-        self,
-        t: &Tracer<'_>,
-        list: &[u32],
-        s: &Setup,
-        best: &mut Best,
-        mail: &mut Mailbox,
-    ) -> bool;
 }
 
 /// Four lanes: SSE, which every x86-64 CPU runs.
@@ -419,6 +417,7 @@ struct Four;
 
 impl Width for Four {
     const N: usize = 4;
+    const V3: bool = false;
     type Lanes = [f32; 4];
     #[inline(always)]
     fn intersect(
@@ -439,17 +438,6 @@ impl Width for Four {
             axes,
         )
     }
-    #[inline(never)]
-    fn large_leaf<const ANY: bool>(
-        self,
-        t: &Tracer<'_>,
-        list: &[u32],
-        s: &Setup,
-        best: &mut Best,
-        mail: &mut Mailbox,
-    ) -> bool {
-        t.large_leaf::<ANY, Four>(list, s, best, mail, self)
-    }
 }
 
 /// Eight lanes (AVX2); a value exists only where the CPU runs AVX2.
@@ -460,6 +448,7 @@ struct Eight(());
 #[cfg(target_arch = "x86_64")]
 impl Width for Eight {
     const N: usize = 8;
+    const V3: bool = true;
     type Lanes = [f32; 8];
     #[inline(always)]
     fn intersect(
@@ -474,18 +463,6 @@ impl Width for Eight {
         let v = std::array::from_fn(|j| &tris[batch[j] as usize]);
         // SAFETY: an `Eight` exists only where the CPU runs AVX2.
         unsafe { pr.intersect8(v, tmin, tmax, axes) }
-    }
-    #[inline(always)]
-    fn large_leaf<const ANY: bool>(
-        self,
-        t: &Tracer<'_>,
-        list: &[u32],
-        s: &Setup,
-        best: &mut Best,
-        mail: &mut Mailbox,
-    ) -> bool {
-        // SAFETY: an `Eight` exists only where the CPU runs AVX2.
-        unsafe { t.large_leaf_v3::<ANY>(list, s, best, mail, self) }
     }
 }
 
@@ -689,7 +666,19 @@ impl<'a> Tracer<'a> {
             .leaf_loop::<ANY, W>(list, s, best, mail, axes, width))
     }
 
-    /// [`Self::large_leaf`] compiled for x86-64-v3.
+    /// [`Self::large_leaf`] for the build's target, out of line.
+    #[inline(never)]
+    fn large_leaf_base<const ANY: bool>(
+        &self,
+        list: &[u32],
+        s: &Setup,
+        best: &mut Best,
+        mail: &mut Mailbox,
+    ) -> bool {
+        self.large_leaf::<ANY, Four>(list, s, best, mail, Four)
+    }
+
+    /// [`Self::large_leaf`] compiled for x86-64-v3, out of line.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
     #[inline(never)]
@@ -699,9 +688,8 @@ impl<'a> Tracer<'a> {
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
-        width: Eight,
     ) -> bool {
-        self.large_leaf::<ANY, Eight>(list, s, best, mail, width)
+        self.large_leaf::<ANY, Eight>(list, s, best, mail, Eight(()))
     }
 
     /// The triangle tests of one leaf's `list`, with the ray's axis order,
