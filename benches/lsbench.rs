@@ -170,10 +170,12 @@ fn main() {
         );
     }
     println!("\n## Rays (Mrays/s; camera 640×480 closest hit, shadow rays any hit)\n");
-    println!("Line space: walks {}.", linespace::trace::walk_isa());
-    println!("Line space, x86-64-v2: the same walk compiled for the build's target only, as on a CPU without AVX2 (where this one lacks it, the same code as the line space column).\n");
     println!(
-        "| asset | rays | threads | line space | tree only | brute force | line space / tree | line space, x86-64-v2 | line space / x86-64-v2 |"
+        "Line space: walks {}. Baseline: the same walk compiled for the build's target only, as on a CPU without AVX2 (where this one lacks it, the same code).\n",
+        linespace::trace::walk_isa()
+    );
+    println!(
+        "| asset | rays | threads | line space | tree only | brute force | line space / tree | line space, baseline | line space / baseline |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for (name, a) in &assets {

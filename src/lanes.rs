@@ -1,6 +1,8 @@
 //! Four `f32` lanes, so that a leaf's triangles are tested together and a
 //! walk's per-axis state is stepped at once: SSE on x86-64 (every x86-64
-//! CPU has it), an array elsewhere. Every arithmetic operation is the IEEE
+//! CPU has it), an array elsewhere. On x86-64 also eight (AVX, [`F8`]),
+//! for code compiled for CPUs that have it; [`Lanes`] is what code generic
+//! over the width computes with. Every arithmetic operation is the IEEE
 //! operation of each lane, so a lane computes bit for bit what the same
 //! expression computes on scalars; [`F4::min`] is defined by its compare
 //! (unlike `f32::min` where a lane is NaN or both are zeros).
@@ -174,6 +176,15 @@ mod imp {
     #[derive(Clone, Copy)]
     pub struct M8(__m256);
 
+    /// An AVX intrinsic inside [`F8::transposed`], whose caller vouches for
+    /// AVX.
+    macro_rules! unsafe_avx {
+        ($e:expr) => {
+            // SAFETY: see `F8::transposed`.
+            unsafe { $e }
+        };
+    }
+
     /// Calls AVX intrinsics on values that prove the CPU has them.
     macro_rules! avx {
         ($e:expr) => {
@@ -192,15 +203,16 @@ mod imp {
     }
 
     impl F8 {
-        /// The columns of eight rows of four floats, `rows[j]` holding
-        /// lanes `j` and `j + 4` (see [`F4::transpose`]).
+        /// The columns of eight rows of four floats: lane `j` of column `c`
+        /// is element `c` of `rows[j]` (as [`F4::transpose`] for four).
         ///
         /// # Safety
         /// The CPU must run AVX2.
         #[inline(always)]
         pub unsafe fn transposed(rows: [&[f32; 4]; 8]) -> [F8; 4] {
-            // SAFETY: each row is four readable floats, `loadu` takes any
-            // alignment, and the caller vouches for AVX.
+            // SAFETY (this and the unsafe blocks below): each row is four
+            // readable floats, `loadu` takes any alignment, and the caller
+            // vouches for AVX. Register `j` holds rows `j` and `j + 4`.
             let r = unsafe {
                 [
                     _mm256_loadu2_m128(rows[4].as_ptr(), rows[0].as_ptr()),
@@ -211,15 +223,15 @@ mod imp {
             };
             // Within each 128-bit half, as `F4::transpose` (`movelh` and
             // `movehl` as shuffles).
-            let lo01 = avx!(_mm256_unpacklo_ps(r[0], r[1]));
-            let lo23 = avx!(_mm256_unpacklo_ps(r[2], r[3]));
-            let hi01 = avx!(_mm256_unpackhi_ps(r[0], r[1]));
-            let hi23 = avx!(_mm256_unpackhi_ps(r[2], r[3]));
+            let lo01 = unsafe_avx!(_mm256_unpacklo_ps(r[0], r[1]));
+            let lo23 = unsafe_avx!(_mm256_unpacklo_ps(r[2], r[3]));
+            let hi01 = unsafe_avx!(_mm256_unpackhi_ps(r[0], r[1]));
+            let hi23 = unsafe_avx!(_mm256_unpackhi_ps(r[2], r[3]));
             [
-                F8(avx!(_mm256_shuffle_ps::<0x44>(lo01, lo23))),
-                F8(avx!(_mm256_shuffle_ps::<0xEE>(lo01, lo23))),
-                F8(avx!(_mm256_shuffle_ps::<0x44>(hi01, hi23))),
-                F8(avx!(_mm256_shuffle_ps::<0xEE>(hi01, hi23))),
+                F8(unsafe_avx!(_mm256_shuffle_ps::<0x44>(lo01, lo23))),
+                F8(unsafe_avx!(_mm256_shuffle_ps::<0xEE>(lo01, lo23))),
+                F8(unsafe_avx!(_mm256_shuffle_ps::<0x44>(hi01, hi23))),
+                F8(unsafe_avx!(_mm256_shuffle_ps::<0xEE>(hi01, hi23))),
             ]
         }
 
@@ -242,7 +254,9 @@ mod imp {
             unsafe { std::mem::transmute::<__m256, [f32; 8]>(self.0) }
         }
 
-        // The predicates of the SSE compares: ordered, and `ne` unordered.
+        // The predicates of the SSE compares: ordered, and `ne` unordered
+        // (quiet where SSE's `lt`, `le` signal: the same masks; only the
+        // masked invalid-operation flag differs).
         cmp8!(lt _CMP_LT_OQ, gt _CMP_GT_OQ, le _CMP_LE_OQ, ge _CMP_GE_OQ,
             eq _CMP_EQ_OQ, ne _CMP_NEQ_UQ);
     }

@@ -217,33 +217,50 @@ pub struct Tracer<'a> {
     /// outwards): exact walks start and end where the line crosses them.
     clip_min: Vec3,
     clip_max: Vec3,
-    /// Whether the CPU runs x86-64-v3 code (AVX2, BMI, LZCNT).
+    /// Whether walks run their x86-64-v3 code ([`runs_v3`]).
     #[cfg(target_arch = "x86_64")]
     v3: bool,
 }
 
-/// The instruction set new tracers walk with: `x86-64-v3` where the CPU
-/// runs it (unless `LINESPACE_ISA=x86-64-v2`), else the build's target
-/// (`x86-64-v2`, or the architecture's name elsewhere), for reports.
+/// The instruction set new tracers walk with, for reports: `x86-64-v3`
+/// where [`runs_v3`], else the build's target (`x86-64-v2` as
+/// `.cargo/config.toml` sets it, `x86-64`, or elsewhere the architecture).
 pub fn walk_isa() -> &'static str {
     #[cfg(target_arch = "x86_64")]
-    return if runs_v3() { "x86-64-v3" } else { "x86-64-v2" };
-    #[cfg(not(target_arch = "x86_64"))]
-    return std::env::consts::ARCH;
+    if runs_v3() {
+        return "x86-64-v3";
+    }
+    if cfg!(all(target_feature = "sse4.2", target_feature = "popcnt")) {
+        "x86-64-v2"
+    } else {
+        std::env::consts::ARCH
+    }
 }
 
-/// Whether walks use their x86-64-v3 code: where the CPU runs it, unless
-/// `LINESPACE_ISA=x86-64-v2` pins the baseline (to compare the two). The
-/// features are those every `#[target_feature]` here enables.
+/// Whether walks use their x86-64-v3 code: where the CPU has every
+/// feature that the `#[target_feature]`s here enable, unless the
+/// environment sets `LINESPACE_ISA=baseline` (the build's target code, to
+/// compare the two; `auto`, the default, picks).
 #[cfg(target_arch = "x86_64")]
 fn runs_v3() -> bool {
     static V3: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *V3.get_or_init(|| {
-        std::arch::is_x86_feature_detected!("avx2")
+        let cpu = std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("bmi1")
             && std::arch::is_x86_feature_detected!("bmi2")
+            && std::arch::is_x86_feature_detected!("f16c")
+            && std::arch::is_x86_feature_detected!("fma")
             && std::arch::is_x86_feature_detected!("lzcnt")
-            && std::env::var_os("LINESPACE_ISA").is_none_or(|v| v != "x86-64-v2")
+            && std::arch::is_x86_feature_detected!("movbe");
+        let wanted = match std::env::var("LINESPACE_ISA").as_deref() {
+            Err(_) | Ok("auto") => true,
+            Ok("baseline") => false,
+            Ok(other) => {
+                eprintln!("linespace: LINESPACE_ISA={other:?} is neither `auto` nor `baseline`; using auto");
+                true
+            }
+        };
+        cpu && wanted
     })
 }
 
@@ -380,7 +397,7 @@ impl LeafTests for LargeLeaves {
         #[cfg(target_arch = "x86_64")]
         if W::V3 {
             // SAFETY: only `Eight` sets `V3`, and one exists only where the
-            // CPU runs AVX2.
+            // CPU has `runs_v3`'s features.
             return unsafe { t.large_leaf_v3::<ANY>(list, s, best, mail) };
         }
         t.large_leaf_base::<ANY>(list, s, best, mail)
@@ -397,7 +414,7 @@ trait Width: Copy {
     const N: usize;
     /// Whether this width's code is compiled for x86-64-v3 ([`Eight`]).
     const V3: bool;
-    type Lanes: std::ops::Index<usize, Output = f32>;
+    type Array: std::ops::Index<usize, Output = f32>;
     /// The tests of the first [`Self::N`] triangles of `batch` (see
     /// [`Prepared::intersect4`]).
     fn intersect(
@@ -408,17 +425,17 @@ trait Width: Copy {
         tmin: f32,
         tmax: f32,
         axes: impl AxisOrder,
-    ) -> LaneHits<Self::Lanes>;
+    ) -> LaneHits<Self::Array>;
 }
 
-/// Four lanes: SSE, which every x86-64 CPU runs.
+/// Four lanes ([`F4`]: SSE on x86-64, which every x86-64 CPU runs).
 #[derive(Clone, Copy)]
 struct Four;
 
 impl Width for Four {
     const N: usize = 4;
     const V3: bool = false;
-    type Lanes = [f32; 4];
+    type Array = [f32; 4];
     #[inline(always)]
     fn intersect(
         self,
@@ -440,16 +457,31 @@ impl Width for Four {
     }
 }
 
-/// Eight lanes (AVX2); a value exists only where the CPU runs AVX2.
+/// Eight lanes (AVX2), in a module of its own so that only its unsafe
+/// constructor makes one: a value exists only where [`runs_v3`]'s
+/// features run.
 #[cfg(target_arch = "x86_64")]
-#[derive(Clone, Copy)]
-struct Eight(());
+mod eight {
+    #[derive(Clone, Copy)]
+    pub(super) struct Eight(());
+
+    impl Eight {
+        /// # Safety
+        /// The CPU must have [`super::runs_v3`]'s features.
+        #[inline(always)]
+        pub(super) unsafe fn new() -> Eight {
+            Eight(())
+        }
+    }
+}
+#[cfg(target_arch = "x86_64")]
+use eight::Eight;
 
 #[cfg(target_arch = "x86_64")]
 impl Width for Eight {
     const N: usize = 8;
     const V3: bool = true;
-    type Lanes = [f32; 8];
+    type Array = [f32; 8];
     #[inline(always)]
     fn intersect(
         self,
@@ -460,6 +492,7 @@ impl Width for Eight {
         tmax: f32,
         axes: impl AxisOrder,
     ) -> LaneHits<[f32; 8]> {
+        // Element by element, as `Four` does.
         let v = std::array::from_fn(|j| &tris[batch[j] as usize]);
         // SAFETY: an `Eight` exists only where the CPU runs AVX2.
         unsafe { pr.intersect8(v, tmin, tmax, axes) }
@@ -547,14 +580,13 @@ impl<'a> Tracer<'a> {
         }
     }
 
-    /// Walks with the code compiled for the build's target (x86-64-v2) even
-    /// where the CPU runs x86-64-v3, as `LINESPACE_ISA=x86-64-v2` does for
-    /// every tracer: the answers are the same, bit for bit.
-    pub fn baseline_isa(mut self) -> Self {
+    /// Walks with the code compiled for the build's target even where the
+    /// CPU runs x86-64-v3, as `LINESPACE_ISA=baseline` does for every
+    /// tracer: the answers are the same, bit for bit.
+    pub fn baseline_isa(self) -> Self {
         #[cfg(target_arch = "x86_64")]
-        {
-            self.v3 = false;
-        }
+        return Tracer { v3: false, ..self };
+        #[cfg(not(target_arch = "x86_64"))]
         self
     }
 
@@ -680,7 +712,7 @@ impl<'a> Tracer<'a> {
 
     /// [`Self::large_leaf`] compiled for x86-64-v3, out of line.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
     fn large_leaf_v3<const ANY: bool>(
         &self,
@@ -689,7 +721,9 @@ impl<'a> Tracer<'a> {
         best: &mut Best,
         mail: &mut Mailbox,
     ) -> bool {
-        self.large_leaf::<ANY, Eight>(list, s, best, mail, Eight(()))
+        // SAFETY: this function runs only where the CPU has these features.
+        let eight = unsafe { Eight::new() };
+        self.large_leaf::<ANY, Eight>(list, s, best, mail, eight)
     }
 
     /// The triangle tests of one leaf's `list`, with the ray's axis order,
@@ -818,37 +852,40 @@ impl<'a> Tracer<'a> {
     /// The tree walk; an `early` answer ends it as a hit with `prim = u32::MAX`.
     fn walk<const ANY: bool>(&self, s: &Setup, early: Early) -> Option<(f32, u32, f32, f32)> {
         if self.large_leaves {
-            self.walk_isa::<ANY, LargeLeaves>(s, early)
+            self.walk_dispatch::<ANY, LargeLeaves>(s, early)
         } else {
-            self.walk_isa::<ANY, SmallLeaves>(s, early)
+            self.walk_dispatch::<ANY, SmallLeaves>(s, early)
         }
     }
 
+    /// [`Self::walk_with`] with the instructions this tracer walks with.
     #[inline(always)]
-    fn walk_isa<const ANY: bool, L: LeafTests>(
+    fn walk_dispatch<const ANY: bool, L: LeafTests>(
         &self,
         s: &Setup,
         early: Early,
     ) -> Option<(f32, u32, f32, f32)> {
         #[cfg(target_arch = "x86_64")]
         if self.v3 {
-            // SAFETY: `v3` is set only where the CPU runs x86-64-v3.
+            // SAFETY: `v3` is set only where the CPU has `runs_v3`'s features.
             return unsafe { self.walk_v3::<ANY, L>(s, early) };
         }
         self.walk_with::<ANY, L, Four>(s, early, Four)
     }
 
-    /// [`Self::walk_with`] compiled for x86-64-v3 (AVX2 and its
-    /// companions), testing triangles eight at a time.
+    /// [`Self::walk_with`] compiled for x86-64-v3 (AVX2, FMA, BMI1/2,
+    /// LZCNT, F16C, MOVBE), testing triangles eight at a time.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt")]
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
     fn walk_v3<const ANY: bool, L: LeafTests>(
         &self,
         s: &Setup,
         early: Early,
     ) -> Option<(f32, u32, f32, f32)> {
-        self.walk_with::<ANY, L, Eight>(s, early, Eight(()))
+        // SAFETY: this function runs only where the CPU has these features.
+        let eight = unsafe { Eight::new() };
+        self.walk_with::<ANY, L, Eight>(s, early, eight)
     }
 
     /// Where a walk along `line` starts: the stepping constants (into `w`),

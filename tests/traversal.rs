@@ -45,24 +45,29 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     let ls = Tracer::new(v, Accel::LineSpace);
     let tree = Tracer::new(v, Accel::Tree);
     let brute = Tracer::new(v, Accel::Brute);
-    // Where the CPU runs x86-64-v3, `ls` walks with that code; the
-    // baseline's must answer the same, bit for bit.
-    let base = Tracer::new(v, Accel::LineSpace).baseline_isa();
+    // Where the CPU runs x86-64-v3, `ls` and `tree` walk with that code;
+    // the build's target code must answer the same, bit for bit.
+    let base = [Accel::LineSpace, Accel::Tree].map(|a| Tracer::new(v, a).baseline_isa());
+    if linespace::trace::walk_isa() != "x86-64-v3" {
+        eprintln!("{name}: walks run the baseline code here: the x86-64-v3 comparison is moot");
+    }
+    let bits = |h: Option<linespace::trace::Hit>| {
+        h.map(|h| (h.t.to_bits(), h.prim, h.u.to_bits(), h.v.to_bits()))
+    };
     let results: Vec<(bool, bool, bool)> = rays
         .par_iter()
         .map(|(kind, r)| {
             let reference = brute.closest_hit(r).unwrap();
             let hit = ls.closest_hit(r).unwrap();
-            assert_eq!(
-                hit,
-                base.closest_hit(r).unwrap(),
-                "{kind}: {r:?}: baseline ISA"
-            );
-            assert_eq!(
-                ls.any_hit(r).unwrap(),
-                base.any_hit(r).unwrap(),
-                "{kind}: {r:?}"
-            );
+            for (t, b) in [&ls, &tree].into_iter().zip(&base) {
+                let (x, y) = (t.closest_hit(r).unwrap(), b.closest_hit(r).unwrap());
+                assert_eq!(bits(x), bits(y), "{kind}: {r:?}: baseline code");
+                assert_eq!(
+                    t.any_hit(r).unwrap(),
+                    b.any_hit(r).unwrap(),
+                    "{kind}: {r:?}"
+                );
+            }
             let a = !same_hit(hit, reference);
             let t = !same_hit(tree.closest_hit(r).unwrap(), reference);
             let any = ls.any_hit(r).unwrap() != reference.is_some()
