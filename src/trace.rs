@@ -223,8 +223,9 @@ pub struct Tracer<'a> {
 }
 
 /// The instruction set new tracers walk with, for reports: `x86-64-v3`
-/// where [`runs_v3`], else the build's target (`x86-64-v2` as
-/// `.cargo/config.toml` sets it, `x86-64`, or elsewhere the architecture).
+/// where the CPU has it (unless `LINESPACE_ISA=baseline`), else the
+/// build's target: `x86-64-v2` as `.cargo/config.toml` sets it, else the
+/// architecture's name (`x86_64` for older x86-64 targets).
 pub fn walk_isa() -> &'static str {
     #[cfg(target_arch = "x86_64")]
     if runs_v3() {
