@@ -104,6 +104,45 @@ fn transforms_scene(dir: &Path) -> PathBuf {
     p
 }
 
+/// 125 instances in a 5 × 5 × 5 grid, each scaled, turned or mirrored its
+/// own way: enough that the top level is a tree of several levels.
+fn grid_scene(dir: &Path) -> PathBuf {
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let mut instances = String::new();
+    for i in 0..125 {
+        let (x, y, z) = (i % 5, (i / 5) % 5, i / 25);
+        let at = |c: i32| f64::from(c - 2) * 1.1;
+        let mesh = if i % 9 == 0 { "knot" } else { "sphere" };
+        let s = 0.25 + 0.05 * f64::from(i % 4);
+        let mirror = if i % 7 == 0 { -1.0 } else { 1.0 };
+        instances += &format!(
+            "(mesh: {mesh:?}, transform: (translation: ({}, {}, {}), scale: ({}, {s}, {}), rotation: AxisAngle(axis: (1, {}, 0.5), degrees: {}))),\n",
+            at(x),
+            at(y),
+            at(z),
+            mirror * s,
+            s * 0.8,
+            i % 5,
+            17 * i
+        );
+    }
+    let text = format!(
+        r#"Scene(
+    camera: (eye: (1.5, 2.5, 8), target: (0, 0, 0), fov: 45, width: 64, height: 48),
+    lights: [Point(position: (4, 6, 5), intensity: 60)],
+    meshes: {{
+        "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 2),
+        "sphere": (path: "{meshes}/sphere.obj", n: 4, depth: 2),
+    }},
+    instances: [
+{instances}    ],
+)"#
+    );
+    let p = dir.join("grid.ron");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
 fn default_scene() -> PathBuf {
     PathBuf::from(ROOT).join("scenes/default.ron")
 }
@@ -204,7 +243,11 @@ fn reused_pixels_equal_a_fresh_render_in_every_frame() {
 #[test]
 fn local_and_brute_agree_per_pixel_and_global_nearly() {
     let dir = tempfile::tempdir().unwrap();
-    for path in [default_scene(), transforms_scene(dir.path())] {
+    for path in [
+        default_scene(),
+        transforms_scene(dir.path()),
+        grid_scene(dir.path()),
+    ] {
         let scene = load_sized(&path, 96, 72);
         let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
         assert!(brute.hits.iter().filter(|h| h.is_some()).count() > 96 * 72 / 4);
@@ -243,6 +286,65 @@ fn ron_matrix(m: &DAffine3) -> String {
     )
 }
 
+/// The three motions of `animated_frame_equals_static_scene`'s scene at
+/// frame 7, worked out by hand from the scene spec (§5): points are mapped
+/// and compared, so that the check does not repeat the code's composition.
+fn motions_at_frame_7_follow_the_spec(scene: &Scene) {
+    use glam::DVec3;
+    let at = |i: usize, p: DVec3| {
+        scene.instances[i]
+            .motion
+            .as_ref()
+            .unwrap()
+            .at(7.0)
+            .transform_point3(p)
+    };
+    let close = |a: DVec3, b: DVec3, what: &str| {
+        assert!((a - b).length() < 1e-12, "{what}: {a} against {b}")
+    };
+    // The knot: scale 0.5, then 7 · 9 = 63 degrees about the world x axis
+    // through its bounds centre p = 0.5 · c, which stays put.
+    let h = scene.assets[scene.instances[0].asset as usize].asset.header;
+    let c = (DVec3::from(h.bounds_min.map(f64::from)) + DVec3::from(h.bounds_max.map(f64::from)))
+        / 2.0
+        + DVec3::from(h.frame_offset);
+    let p = 0.5 * c;
+    let (s, co) = 63f64.to_radians().sin_cos();
+    close(at(0, c), p, "knot centre");
+    close(
+        at(0, c + DVec3::X),
+        p + DVec3::new(0.5, 0.0, 0.0),
+        "knot along x",
+    );
+    close(
+        at(0, c + DVec3::Y),
+        p + 0.5 * DVec3::new(0.0, co, s),
+        "knot along y",
+    );
+    close(
+        at(0, c + DVec3::Z),
+        p + 0.5 * DVec3::new(0.0, -s, co),
+        "knot along z",
+    );
+    // The first sphere: 7 · 0.4 along x from x = −3, not turned.
+    for q in [DVec3::ZERO, DVec3::ONE, DVec3::new(-2.0, 5.0, 1.0)] {
+        close(at(1, q), q + DVec3::new(-0.2, 0.0, 0.0), "sliding sphere");
+    }
+    // The keyed sphere: 3/16 of the way from the frame-4 key to the frame-20
+    // one (whose rotation is the identity and scale 1), applied after its
+    // transform, a translation by (0, −2, 0).
+    let w = 3.0 / 16.0;
+    let (s, co) = (30f64 * (1.0 - w)).to_radians().sin_cos();
+    let keyed = |q: DVec3| {
+        let m = q + DVec3::new(0.0, -2.0, 0.0);
+        let m = DVec3::new(m.x * (2.0 - w), m.y, m.z);
+        DVec3::new(co * m.x - s * m.y, s * m.x + co * m.y, m.z) + DVec3::new(w, 1.0, 0.0)
+    };
+    for q in [DVec3::ZERO, DVec3::X, DVec3::new(0.5, 3.0, -1.0)] {
+        close(at(2, q), keyed(q), "keyed sphere");
+    }
+}
+
 #[test]
 fn animated_frame_equals_static_scene() {
     let dir = tempfile::tempdir().unwrap();
@@ -270,6 +372,7 @@ fn animated_frame_equals_static_scene() {
     std::fs::write(&ap, animated).unwrap();
     let scene = load(&ap);
     let k = 7.0;
+    motions_at_frame_7_follow_the_spec(&scene);
     let instances: Vec<String> = scene
         .instances
         .iter()

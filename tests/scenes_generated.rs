@@ -1,6 +1,8 @@
 //! The ready scenes: the generated grid scenes match their generator
 //! (`tools/gen-grid-scenes.sh`), and every committed scene parses.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -76,7 +78,9 @@ fn grid_scenes_match_their_generator() {
 /// shared data is present.
 #[test]
 fn committed_scenes_parse() {
-    let shared = Path::new(ROOT).join("../shared/data");
+    // Missing, the shared meshes' paths are not checked: a failure under CI,
+    // a note elsewhere.
+    let shared = common::data_dir("the committed scenes' shared meshes");
     for dir in ["scenes", "scenes/grids"] {
         let dir = Path::new(ROOT).join(dir);
         for name in ron_files(&dir) {
@@ -98,7 +102,7 @@ fn committed_scenes_parse() {
                 if name == "default.ron" && mesh == "unused" {
                     continue; // deliberately missing
                 }
-                if !needs_shared || shared.is_dir() {
+                if !needs_shared || shared.is_some() {
                     assert!(
                         p.is_file(),
                         "{name}: mesh {mesh:?} at {} is missing",

@@ -27,7 +27,7 @@ use common::*;
 use glam::{DAffine3, DMat3, DQuat, DVec3, Vec3};
 use linespace::bake::{self, BakeError, Params};
 use linespace::format::{self, Asset, Header, HEADER_SIZE};
-use linespace::geom::triangle_is_valid;
+use linespace::geom::{triangle_is_valid, RayError};
 use linespace::mesh::{self, generate, TriMesh};
 use linespace::render::world::{Mode, World};
 use linespace::scene::desc::SceneDesc;
@@ -711,6 +711,19 @@ fn inside_rays(name: &str, shapes: Vec<Shape>, cases: u32, seed: u64) {
         structure.get(),
         outside.get()
     );
+    // Every case and ray ran, and the skipped origins stay rare: a leak
+    // cannot hide among them.
+    assert_eq!(cases_run.get(), u64::from(cases), "{name}: cases skipped");
+    assert_eq!(
+        rays.get(),
+        cases_run.get() * INSIDE_RAYS as u64,
+        "{name}: rays refused"
+    );
+    assert!(
+        100 * outside.get() <= rays.get(),
+        "{name}: {} origins outside",
+        outside.get()
+    );
 }
 
 #[test]
@@ -962,6 +975,24 @@ fn load_opts() -> LoadOptions {
     }
 }
 
+/// Why the rules for rays (`Ray`'s doc and the scene spec) refuse `r`, written
+/// out apart from [`Ray::check`] so that the two can be compared: first the
+/// interval (`tmin` finite and ≥ 0, `tmax` not NaN and ≥ `tmin`), then a
+/// non-finite origin or direction, then a zero direction.
+fn refusal(r: &Ray) -> Option<RayError> {
+    let (tmin, tmax) = (r.tmin, r.tmax);
+    let finite = |v: Vec3| v.to_array().iter().all(|x| x.is_finite());
+    if tmin.is_nan() || tmin.is_infinite() || tmin < 0.0 || tmax.is_nan() || tmax < tmin {
+        Some(RayError::BadInterval)
+    } else if !finite(r.origin) || !finite(r.dir) {
+        Some(RayError::NotFinite)
+    } else if r.dir.to_array() == [0.0; 3] {
+        Some(RayError::ZeroDirection)
+    } else {
+        None
+    }
+}
+
 #[test]
 fn non_finite_rays_are_errors_never_panics() {
     let sphere = bake_mesh(&generate::icosphere(2), 4, 2);
@@ -1014,6 +1045,11 @@ fn non_finite_rays_are_errors_never_panics() {
     check_property("non-finite rays", 10000, 0x3_0001, wild_ray(), |r| {
         rays.add(1);
         let want = r.check();
+        prop_assert!(
+            want.as_ref().err().cloned() == refusal(&r),
+            "{r:?}: check says {want:?}, the ray's rules {:?}",
+            refusal(&r)
+        );
         if want.is_err() {
             errors.add(1);
         }
@@ -1623,6 +1659,13 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
                     primaries.add(1);
                     let s = world.surface(&hit, d);
                     let from = s.spawn();
+                    // Moved by its error bound, a few hundred ulps of the
+                    // point's size at most (1.5e-5 measured): a bound grown
+                    // much beyond that would let light through thin walls.
+                    let off = (from - s.point).length() / (s.point.abs().max_element() + size);
+                    if off > 2e-4 {
+                        failures.push(format!("spawn {from:?} is {off} of the scale off {s:?}"));
+                    }
                     for j in 0..10 {
                         let mut w = rng.unit();
                         if j >= 6 {
@@ -1671,6 +1714,10 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
         primaries.get(),
         tried.get(),
         self_hits.get()
+    );
+    assert!(
+        scenes.get() >= 48 && primaries.get() >= 4000 && tried.get() >= 40_000,
+        "too few scenes or rays ran"
     );
 }
 

@@ -30,12 +30,15 @@ fn on_triangle(
     let (u, w) = (h.u as f64, h.v as f64);
     let on_tri = p(0) * (1.0 - u - w) + p(1) * u + p(2) * w;
     let on_ray = r.origin.as_dvec3() + r.dir.as_dvec3() * h.t as f64;
-    let scale = r.origin.as_dvec3().length()
-        + (r.dir.as_dvec3() * h.t as f64).length()
-        + v.header.root_size as f64;
+    // A few f32 roundings of the point's coordinates, and a little of the
+    // mesh's size for the triangle's own rounding.
+    let tol = 8.0
+        * f64::from(f32::EPSILON)
+        * (r.origin.as_dvec3().length() + (r.dir.as_dvec3() * h.t as f64).length())
+        + 1e-5 * v.header.root_size as f64;
     let normal = (p(1) - p(0)).cross(p(2) - p(0)).normalize_or_zero();
     let cos = normal.dot(r.dir.as_dvec3().normalize()).abs().max(1e-3);
-    h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= 1e-4 * scale / cos
+    h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= tol / cos
 }
 
 /// Runs the suite and asserts agreement; returns the number of rays.
@@ -68,8 +71,11 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
                     "{kind}: {r:?}"
                 );
             }
-            let a = !same_hit(hit, reference);
-            let t = !same_hit(tree.closest_hit(r).unwrap(), reference);
+            // The same triangle is tested with the same ray in every walk and
+            // in brute force: its `t` and barycentrics agree bit for bit.
+            let differs = |h| !same_hit(h, reference) || bits(h) != bits(reference);
+            let a = differs(hit);
+            let t = differs(tree.closest_hit(r).unwrap());
             let any = ls.any_hit(r).unwrap() != reference.is_some()
                 || tree.any_hit(r).unwrap() != reference.is_some();
             // Grazing hits have ill-conditioned t and barycentrics.
@@ -81,7 +87,7 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
     for ((kind, r), (a, t, any)) in rays.iter().zip(&results) {
         if *a || *t || *any {
             failures.push(format!(
-                "{kind}: {r:?}: linespace {:?} tree {:?} brute {:?} any {} (closest differs {a}, tree differs or misplaced {t}, any differs {any})",
+                "{kind}: {r:?}: linespace {:?} tree {:?} brute {:?} any {} (closest differs {a}, tree differs or misplaced {t}, any differs {any}; closest hits must match brute force's bit for bit)",
                 ls.closest_hit(r).unwrap(),
                 tree.closest_hit(r).unwrap(),
                 brute.closest_hit(r).unwrap(),

@@ -1419,13 +1419,18 @@ mod tests {
         let src = ctx.upload("timeout input", &bytes).unwrap();
         let dst = ctx.storage("timeout output", bytes.len() as u64).unwrap();
         let kernel = selftest(&ctx);
-        let run = [Dispatch {
-            push: push(&src, &dst, 0, n),
-            groups: [n / 64, 1, 1],
-        }];
+        // Enough work that no device finishes it between the submission
+        // and a wait of zero seconds (each dispatch writes the same output).
+        let run = vec![
+            Dispatch {
+                push: push(&src, &dst, 0, n),
+                groups: [n / 64, 1, 1],
+            };
+            64
+        ];
         ctx.set_timeout(0.0);
         match ctx.run(&kernel, &run) {
-            Ok(_) => println!("the run beat a zero timeout"),
+            Ok(_) => panic!("a run of 64 dispatches finished within a zero timeout"),
             Err(GpuError::Timeout { seconds }) => assert_eq!(seconds, 0.0),
             Err(e) => panic!("expected a timeout, got {e}"),
         }
