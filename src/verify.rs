@@ -1,6 +1,9 @@
 //! Deep checks of an opened asset, beyond what `open` guarantees: the archive
 //! checksum, every line-space bit recomputed, every leaf triangle overlapping
-//! its cell and inside the bounds (exact walks are clipped to them). `lsbake verify` and the tests run them.
+//! its cell and inside the bounds (exact walks are clipped to them), and the
+//! tree the bake makes from the file's own triangles, so that no cell lacks a
+//! triangle it touches (a missing one would be a missed hit). `lsbake verify`
+//! and the tests run them.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -8,7 +11,7 @@ use rayon::prelude::*;
 use crate::format::Asset;
 use crate::geom::{tri_box_overlap, triangle_is_valid};
 use crate::linespace::MaskTable;
-use crate::ntree::CELL_MARGIN;
+use crate::ntree::{self, Grid, CELL_MARGIN};
 
 /// Runs every check; on success says what was checked.
 pub fn verify(asset: &Asset) -> Result<String, String> {
@@ -95,8 +98,52 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
             }
             Ok(())
         })?;
+    // Completeness: the tree is the one the bake builds over the file's valid
+    // triangles (the bake stores the ones it drops as zeros, which are not);
+    // with the soundness checks above, no other tree is valid.
+    let kept: Vec<u32> = (0..v.triangles.len() as u32)
+        .filter(|&t| {
+            let tri = &v.triangles[t as usize];
+            triangle_is_valid(std::array::from_fn(|k| {
+                glam::Vec3::from_slice(&tri[3 * k..3 * k + 3])
+            }))
+        })
+        .collect();
+    let grid = Grid {
+        root_min: glam::Vec3::from(h.root_min),
+        root_size: h.root_size,
+        n,
+        depth: h.depth,
+    };
+    let tree = ntree::build(grid, v.triangles, &kept, |_| {});
+    let differs = if tree.levels != v.levels {
+        Some("levels")
+    } else if tree.children != v.children {
+        Some("children")
+    } else if tree.occupancy != v.occupancy {
+        Some("occupancy")
+    } else if tree.leaf_offsets != v.leaf_offsets
+        || !tree.leaf_offsets.windows(2).all(|w| {
+            let r = w[0] as usize..w[1] as usize;
+            let (mut a, mut b) = (tree.leaf_tris[r.clone()].to_vec(), v.leaf_tris[r].to_vec());
+            a.sort_unstable();
+            b.sort_unstable();
+            a == b
+        })
+    {
+        // The spec leaves the order of a leaf's list open.
+        Some("leaf lists")
+    } else {
+        None
+    };
+    if let Some(what) = differs {
+        return Err(format!(
+            "the tree's {what} differ from the tree the bake builds over the file's triangles \
+             (a cell may lack a triangle it touches)"
+        ));
+    }
     Ok(format!(
-        "checksum, {} line spaces, {} leaves, {} triangle references",
+        "checksum, {} line spaces, {} leaves, {} triangle references, the tree rebuilt",
         h.inner_nodes, h.leaves, h.leaf_refs
     ))
 }

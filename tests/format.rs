@@ -59,6 +59,25 @@ fn bounds_that_cut_off_a_triangle_fail_verify() {
     assert!(e.contains("outside the bounds"), "{e}");
 }
 
+/// A leaf that lost one of its triangles is still sound (what it lists
+/// overlaps it), but a ray through it may miss that triangle: `verify`
+/// rebuilds the tree from the file's triangles and finds the difference.
+#[test]
+fn a_leaf_missing_a_triangle_fails_verify() {
+    let asset = Asset::from_bytes(&small_asset_bytes()).unwrap();
+    let mut d = asset.to_data();
+    let leaf = (0..d.leaf_offsets.len() - 1)
+        .find(|&l| d.leaf_offsets[l + 1] - d.leaf_offsets[l] >= 2)
+        .expect("a leaf with two triangles");
+    d.leaf_tris.remove(d.leaf_offsets[leaf] as usize);
+    for o in &mut d.leaf_offsets[leaf + 1..] {
+        *o -= 1;
+    }
+    let lacking = Asset::from_bytes(&format::write_bytes(asset.header, &d).unwrap()).unwrap();
+    let e = linespace::verify::verify(&lacking).unwrap_err();
+    assert!(e.contains("leaf lists differ"), "{e}");
+}
+
 #[test]
 fn every_truncation_is_an_error() {
     let bytes = small_asset_bytes();

@@ -1956,7 +1956,9 @@ fn mutate_asset_data(rng: &mut Rng, asset: &Asset) -> Vec<u8> {
 /// What a file that opened must survive: deep verification, a deserialise
 /// round trip, rays of every kind and, sometimes, solid shafts.
 fn exercise(asset: &Asset, rng: &mut Rng) {
-    let _ = linespace::verify::verify(asset);
+    // A file that passes every check answers like brute force over its own
+    // triangles; any other may answer anything, but must not panic.
+    let verified = linespace::verify::verify(asset).is_ok();
     let _ = format::write_bytes(asset.header, &asset.to_data());
     let v = asset.view();
     let h = v.header;
@@ -1965,6 +1967,21 @@ fn exercise(asset: &Asset, rng: &mut Rng) {
     for _ in 0..12 {
         let o = c + rng.unit() * h.root_size * rng.range(0.0, 2.0);
         let r = Ray::new(o, rng.unit());
+        if verified {
+            let want = tracers[2].closest_hit(&r).unwrap();
+            for t in &tracers[..2] {
+                let got = t.closest_hit(&r).unwrap();
+                assert!(
+                    same_hit(got, want),
+                    "a verified file: {r:?}: {got:?}, brute force {want:?}"
+                );
+                assert_eq!(
+                    t.any_hit(&r).unwrap(),
+                    want.is_some(),
+                    "a verified file: {r:?}"
+                );
+            }
+        }
         for t in &tracers {
             let _ = t.closest_hit(&r);
             let _ = t.any_hit(&r);
