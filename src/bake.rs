@@ -277,7 +277,13 @@ pub fn bake(
         n: p.n,
         depth: p.depth,
     };
-    let tree = ntree::build(grid, &triangles, &kept, |_| {});
+    // More references than an archive can hold are refused as they appear.
+    let max_refs = (format::MAX_ARCHIVE_BYTES / 4) as usize;
+    let Some(tree) = ntree::build(grid, &triangles, &kept, max_refs, |_| {}) else {
+        return Err(BakeError::TooLarge {
+            bytes: 4 * max_refs as u64 + tri_bytes,
+        });
+    };
     seconds.tree = t.elapsed().as_secs_f64();
     // Every array's size is known now; refuse before the line spaces.
     let nodes = tree.children.len() as u64;

@@ -3,6 +3,8 @@
 //! triangle truly overlaps it (exact triangle/box test), so empty space costs
 //! nothing.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
@@ -46,7 +48,17 @@ impl Grid {
 
 /// Builds the tree over `tris` (vertices per triangle); `kept` lists the
 /// triangles to insert. `on_level` is called after each level is done.
-pub fn build(grid: Grid, tris: &[[f32; 9]], kept: &[u32], mut on_level: impl FnMut(u32)) -> NTree {
+/// `None` once a level holds more than `max_refs` (node, triangle) overlaps:
+/// a level never holds more than the next (the children's enlarged cells
+/// cover their parent's), so the leaves would too, and the work stays
+/// bounded by the budget whatever the triangles span.
+pub fn build(
+    grid: Grid,
+    tris: &[[f32; 9]],
+    kept: &[u32],
+    max_refs: usize,
+    mut on_level: impl FnMut(u32),
+) -> Option<NTree> {
     let n = grid.n;
     let cells = (n * n * n) as usize;
     let wo = occupancy_words(n);
@@ -69,20 +81,30 @@ pub fn build(grid: Grid, tris: &[[f32; 9]], kept: &[u32], mut on_level: impl FnM
         });
         let cs = grid.cell_size(level);
         let margin = grid.root_size as f64 * CELL_MARGIN;
-        // (node, child) keys of every overlap, in node order then triangle order.
+        // (node, child) keys of every overlap, in node order then triangle
+        // order; past the budget, the remaining nodes are not expanded.
+        let made = AtomicUsize::new(0);
         let entries: Vec<(u64, u32)> = (0..coords.len())
             .into_par_iter()
             .flat_map_iter(|node| {
                 let base = coords[node].map(|c| c * n);
-                list[offsets[node]..offsets[node + 1]]
-                    .iter()
-                    .flat_map(move |&t| {
+                let mut keys = Vec::new();
+                for &t in &list[offsets[node]..offsets[node + 1]] {
+                    if made.load(Ordering::Relaxed) + keys.len() > max_refs {
+                        break;
+                    }
+                    keys.extend(
                         overlaps(root_min, cs, margin, n, base, &tris[t as usize])
-                            .map(move |child| ((node * cells + child) as u64, t))
-                    })
-                    .collect::<Vec<_>>()
+                            .map(|child| ((node * cells + child) as u64, t)),
+                    );
+                }
+                made.fetch_add(keys.len(), Ordering::Relaxed);
+                keys
             })
             .collect();
+        if made.load(Ordering::Relaxed) > max_refs {
+            return None;
+        }
         let mut entries = entries;
         entries.par_sort_unstable();
         // Walk runs of equal keys: each is a filled child and its triangles.
@@ -133,7 +155,7 @@ pub fn build(grid: Grid, tris: &[[f32; 9]], kept: &[u32], mut on_level: impl FnM
         }
         on_level(level);
     }
-    tree
+    Some(tree)
 }
 
 /// The children of the node at `base` (child-grid coordinates of its first
@@ -182,4 +204,30 @@ fn overlaps(
         }
     }
     out.into_iter()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One triangle across the root of a 2^20-cell-per-axis grid overlaps
+    /// about 2^41 leaf cells; a budget stops the build within it.
+    #[test]
+    fn a_budget_bounds_the_build_whatever_a_triangle_spans() {
+        let grid = Grid {
+            root_min: Vec3::splat(-1.0),
+            root_size: 2.0,
+            n: 16,
+            depth: 5,
+        };
+        let across = [[-1.0, -1.0, 0.1, 1.0, -1.0, 0.1, 0.0, 1.0, 0.1]];
+        // Unbounded, this would not end: the level past the budget is not
+        // expanded.
+        assert!(build(grid, &across, &[0], 100_000, |_| {}).is_none());
+        // A tree within the budget is built whole.
+        let small = Grid { depth: 2, ..grid };
+        let tree = build(small, &across, &[0], 100_000, |_| {}).unwrap();
+        assert_eq!(tree.leaf_offsets.len() - 1, tree.leaf_tris.len());
+        assert!(build(small, &across, &[0], tree.leaf_tris.len() - 1, |_| {}).is_none());
+    }
 }

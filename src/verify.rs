@@ -98,24 +98,42 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
             }
             Ok(())
         })?;
+    // The root holds the bounds (§2), and the bounds every kept triangle,
+    // listed or not: the walks never leave the root, brute force tests all.
+    let (bmin, bmax) = (h.bounds_min.map(f64::from), h.bounds_max.map(f64::from));
+    let (rmin, rsize) = (h.root_min.map(f64::from), f64::from(h.root_size));
+    if !(0..3).all(|k| bmin[k] <= bmax[k] && rmin[k] <= bmin[k] && rmin[k] + rsize >= bmax[k]) {
+        return Err("the root cube does not hold the bounds".into());
+    }
     // Completeness: the tree is the one the bake builds over the file's valid
     // triangles (the bake stores the ones it drops as zeros, which are not);
     // with the soundness checks above, no other tree is valid.
-    let kept: Vec<u32> = (0..v.triangles.len() as u32)
-        .filter(|&t| {
-            let tri = &v.triangles[t as usize];
-            triangle_is_valid(std::array::from_fn(|k| {
-                glam::Vec3::from_slice(&tri[3 * k..3 * k + 3])
-            }))
-        })
-        .collect();
+    let mut kept = Vec::new();
+    for (t, tri) in v.triangles.iter().enumerate() {
+        let p: [glam::Vec3; 3] =
+            std::array::from_fn(|k| glam::Vec3::from_slice(&tri[3 * k..3 * k + 3]));
+        if triangle_is_valid(p) {
+            if !p.iter().all(|x| x.cmpge(lo).all() && x.cmple(hi).all()) {
+                return Err(format!("triangle {t} is kept but lies outside the bounds"));
+            }
+            kept.push(t as u32);
+        }
+    }
     let grid = Grid {
         root_min: glam::Vec3::from(h.root_min),
         root_size: h.root_size,
         n,
         depth: h.depth,
     };
-    let tree = ntree::build(grid, v.triangles, &kept, |_| {});
+    // No level of the rebuilt tree may hold more references than the file's
+    // leaves; past that it is not built on (the file may be hostile).
+    let Some(tree) = ntree::build(grid, v.triangles, &kept, h.leaf_refs as usize, |_| {}) else {
+        return Err(format!(
+            "the file's triangles overlap more cells than its {} leaf references list \
+             (a cell lacks a triangle it touches)",
+            h.leaf_refs
+        ));
+    };
     let differs = if tree.levels != v.levels {
         Some("levels")
     } else if tree.children != v.children {

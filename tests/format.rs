@@ -75,7 +75,10 @@ fn a_leaf_missing_a_triangle_fails_verify() {
     }
     let lacking = Asset::from_bytes(&format::write_bytes(asset.header, &d).unwrap()).unwrap();
     let e = linespace::verify::verify(&lacking).unwrap_err();
-    assert!(e.contains("leaf lists differ"), "{e}");
+    assert!(
+        e.contains("lack") && e.contains("triangle it touches"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -43,15 +43,15 @@ fn grid(dir: &Path, count: usize, movers: usize) -> PathBuf {
 
 /// Heap bytes that a loaded scene and its world hold, and what the world
 /// reports for its instances.
-fn held(path: &Path) -> (u64, u64) {
+fn held(path: &Path) -> (i64, i64) {
     let opts = LoadOptions {
         cache_dir: Some(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("bakes")),
     };
-    let before = heap().0;
+    let before = heap().0 as i64;
     let scene = Scene::load(path, &opts, &mut |_| {}).unwrap();
     let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
-    let used = heap().0 - before;
-    (used, world.instance_bytes() as u64)
+    let used = heap().0 as i64 - before;
+    (used, world.instance_bytes() as i64)
 }
 
 /// From 10 to 1000 instances the heap grows by what `instance_bytes`
@@ -60,8 +60,10 @@ fn held(path: &Path) -> (u64, u64) {
 #[test]
 fn heap_per_instance_is_what_the_world_reports() {
     let dir = tempfile::tempdir().unwrap();
-    // Bake (and cache) the sphere first, so that no bake is counted.
+    // Bake (and cache) the sphere first, so that no bake is counted, and let
+    // every worker thread of the bake's pool make its own state now.
     held(&grid(dir.path(), 1, 0));
+    rayon::broadcast(|_| ());
     for movers in [0, 1000] {
         let (small, small_reported) = held(&grid(dir.path(), 10, movers.min(10)));
         let (large, large_reported) = held(&grid(dir.path(), 1000, movers));

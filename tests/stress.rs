@@ -1659,9 +1659,9 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
                     primaries.add(1);
                     let s = world.surface(&hit, d);
                     let from = s.spawn();
-                    // Moved by its error bound, a few hundred ulps of the
-                    // point's size at most (1.5e-5 measured): a bound grown
-                    // much beyond that would let light through thin walls.
+                    // Moved by its error bound: 1.5e-5 of the scale at most
+                    // measured, about 130 f32 ulps; a bound grown more than
+                    // 13-fold would let light through thin walls.
                     let off = (from - s.point).length() / (s.point.abs().max_element() + size);
                     if off > 2e-4 {
                         failures.push(format!("spawn {from:?} is {off} of the scale off {s:?}"));

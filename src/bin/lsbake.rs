@@ -60,7 +60,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Check an asset completely: checksum, every line-space bit, every leaf.
+    /// Check an asset completely: checksum, every line-space bit, every leaf,
+    /// and the tree rebuilt from the file's triangles (as much time and
+    /// memory as the bake's tree phase).
     Verify { file: PathBuf },
     /// Bake a mesh at several n, d and trace the same rays through each
     /// (closest hits from six views, shadow rays from their hits; one thread,

@@ -1419,18 +1419,21 @@ mod tests {
         let src = ctx.upload("timeout input", &bytes).unwrap();
         let dst = ctx.storage("timeout output", bytes.len() as u64).unwrap();
         let kernel = selftest(&ctx);
-        // Enough work that no device finishes it between the submission
-        // and a wait of zero seconds (each dispatch writes the same output).
-        let run = vec![
-            Dispatch {
-                push: push(&src, &dst, 0, n),
-                groups: [n / 64, 1, 1],
-            };
-            64
-        ];
+        // Enough work that no device finishes it between the submission and
+        // a wait of zero seconds: a quarter of a second of it, as timed
+        // (each dispatch writes the same output).
+        let one = Dispatch {
+            push: push(&src, &dst, 0, n),
+            groups: [n / 64, 1, 1],
+        };
+        let timed = ctx.run(&kernel, &vec![one.clone(); 64]).unwrap();
+        let count = (64.0 * 0.25 / timed.max(1e-9)).clamp(64.0, 65536.0) as usize;
+        let run = vec![one; count];
         ctx.set_timeout(0.0);
         match ctx.run(&kernel, &run) {
-            Ok(_) => panic!("a run of 64 dispatches finished within a zero timeout"),
+            Ok(_) => panic!(
+                "a run of {count} dispatches ({timed} s for 64) finished within a zero timeout"
+            ),
             Err(GpuError::Timeout { seconds }) => assert_eq!(seconds, 0.0),
             Err(e) => panic!("expected a timeout, got {e}"),
         }
