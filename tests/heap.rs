@@ -2,6 +2,8 @@
 //! allocator `lsrender` reports with. Its own test binary: no other test
 //! allocates while it counts.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use linespace::render::stats::{heap, CountingAlloc};
@@ -11,35 +13,6 @@ use linespace::tlas::TlasKind;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
-
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-/// A grid of `count` spheres of which the first `movers` spin.
-fn grid(dir: &Path, count: usize, movers: usize) -> PathBuf {
-    let mut inst = String::new();
-    for i in 0..count {
-        let (x, y, z) = (i % 10, i / 10 % 10, i / 100);
-        let anim = if i < movers {
-            ", animation: Velocity(axis: (1, 0, 0), degrees: 3)"
-        } else {
-            ""
-        };
-        inst += &format!(
-            "(mesh: \"s\", transform: (translation: ({x}, {y}, {z}), scale: 0.4){anim}),\n"
-        );
-    }
-    let p = dir.join(format!("grid-{count}-{movers}.ron"));
-    std::fs::write(
-        &p,
-        format!(
-            r#"Scene(camera: (eye: (5, 5, 30), target: (5, 5, 5), width: 8, height: 8),
-    meshes: {{ "s": (path: "{ROOT}/scenes/meshes/sphere.obj", n: 4, depth: 2) }},
-    instances: [{inst}])"#
-        ),
-    )
-    .unwrap();
-    p
-}
 
 /// Heap bytes that a loaded scene and its world hold, and what the world
 /// reports for its instances.
@@ -62,11 +35,11 @@ fn heap_per_instance_is_what_the_world_reports() {
     let dir = tempfile::tempdir().unwrap();
     // Bake (and cache) the sphere first, so that no bake is counted, and let
     // every worker thread of the bake's pool make its own state now.
-    held(&grid(dir.path(), 1, 0));
+    held(&common::sphere_grid(dir.path(), 1, 0));
     rayon::broadcast(|_| ());
     for movers in [0, 1000] {
-        let (small, small_reported) = held(&grid(dir.path(), 10, movers.min(10)));
-        let (large, large_reported) = held(&grid(dir.path(), 1000, movers));
+        let (small, small_reported) = held(&common::sphere_grid(dir.path(), 10, movers.min(10)));
+        let (large, large_reported) = held(&common::sphere_grid(dir.path(), 1000, movers));
         let per = (large - small) as f64 / 990.0;
         let reported = (large_reported - small_reported) as f64 / 990.0;
         eprintln!("{movers} movers: {per:.1} heap bytes per instance, {reported:.1} reported");

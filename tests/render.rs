@@ -763,33 +763,8 @@ fn gltf_gpu_instancing_makes_instances() {
 #[test]
 fn instances_cost_about_100_bytes_each() {
     let dir = tempfile::tempdir().unwrap();
-    let meshes = format!("{ROOT}/scenes/meshes");
     // `movers` of the 1000 instances move.
-    let grid = |movers: usize| {
-        let mut inst = String::new();
-        for i in 0..1000 {
-            let (x, y, z) = (i % 10, i / 10 % 10, i / 100);
-            let anim = if i < movers {
-                ", animation: Velocity(axis: (1, 0, 0), degrees: 3)"
-            } else {
-                ""
-            };
-            inst += &format!(
-                "(mesh: \"s\", transform: (translation: ({x}, {y}, {z}), scale: 0.4){anim}),\n"
-            );
-        }
-        let p = dir.path().join(format!("grid-{movers}.ron"));
-        std::fs::write(
-            &p,
-            format!(
-                r#"Scene(camera: (eye: (5, 5, 30), target: (5, 5, 5), width: 8, height: 8),
-    meshes: {{ "s": (path: "{meshes}/sphere.obj", n: 4, depth: 2) }},
-    instances: [{inst}])"#
-            ),
-        )
-        .unwrap();
-        load(&p)
-    };
+    let grid = |movers: usize| load(&common::sphere_grid(dir.path(), 1000, movers));
     let still = grid(0);
     let mut world = World::new(&still, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
     world.update(5.0, None).unwrap();

@@ -273,3 +273,32 @@ pub fn shadow_modes() -> [Shadow; 3] {
         Shadow::Solid { near: 0.5 },
     ]
 }
+
+/// Writes a scene of `count` spheres on a 10 × 10 grid of layers, scaled 0.4,
+/// of which the first `movers` spin, and returns its path.
+pub fn sphere_grid(dir: &std::path::Path, count: usize, movers: usize) -> PathBuf {
+    let mut inst = String::new();
+    for i in 0..count {
+        let (x, y, z) = (i % 10, i / 10 % 10, i / 100);
+        let anim = if i < movers {
+            ", animation: Velocity(axis: (1, 0, 0), degrees: 3)"
+        } else {
+            ""
+        };
+        inst += &format!(
+            "(mesh: \"s\", transform: (translation: ({x}, {y}, {z}), scale: 0.4){anim}),\n"
+        );
+    }
+    let root = env!("CARGO_MANIFEST_DIR");
+    let p = dir.join(format!("grid-{count}-{movers}.ron"));
+    std::fs::write(
+        &p,
+        format!(
+            r#"Scene(camera: (eye: (5, 5, 30), target: (5, 5, 5), width: 8, height: 8),
+    meshes: {{ "s": (path: "{root}/scenes/meshes/sphere.obj", n: 4, depth: 2) }},
+    instances: [{inst}])"#
+        ),
+    )
+    .unwrap();
+    p
+}
