@@ -381,8 +381,9 @@ fn gpu_asset_queries_match_the_cpu_on_the_traversal_suite() {
             );
             found += (cpu.instance == 0) as usize;
             assert_eq!(cpu, *h, "{name} {kind}: {r:?}");
-            if let Ok(b) = tracer.any_hit(r) {
-                assert_eq!(a.instance, b as u32, "{name} {kind} any hit: {r:?}");
+            match tracer.any_hit(r) {
+                Ok(b) => assert_eq!(a.instance, b as u32, "{name} {kind} any hit: {r:?}"),
+                Err(_) => assert_eq!(a.prim, BAD_RAY, "{name} {kind} refused any hit: {r:?}"),
             }
         }
         assert!(found > suite.len() / 4, "{name}: only {found} hits");
