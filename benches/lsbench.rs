@@ -83,6 +83,40 @@ fn rates<const N: usize>(rays: &[Ray], queries: [Query; N], threads: bool) -> [R
     })
 }
 
+/// Mrays/s of the same number of closest-hit queries drawn three ways from
+/// `rays`: in order (a camera's coherent stream), shuffled, and cycling
+/// through 256 of them, whose data stay in the caches. The gap between the
+/// first and the last is time spent waiting on data that a small working
+/// set keeps close. One thread; best of five interleaved passes.
+fn cache_rates(t: &Tracer, rays: &[Ray]) -> [f64; 3] {
+    let n = rays.len();
+    let mut shuffled = rays.to_vec();
+    let mut s = 0x9E37_79B9_7F4A_7C15u64;
+    for i in (1..n).rev() {
+        s = s
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        shuffled.swap(i, (s >> 33) as usize % (i + 1));
+    }
+    let cycle: Vec<Ray> = (0..n).map(|i| rays[n / 3 + i % 256]).collect();
+    let sets = [rays, &shuffled[..], &cycle[..]];
+    let mut best = [Duration::MAX; 3];
+    for round in 0..6 {
+        for (k, set) in sets.iter().enumerate() {
+            let start = Instant::now();
+            let hits = set
+                .iter()
+                .filter(|r| t.closest_hit(r).unwrap().is_some())
+                .count();
+            std::hint::black_box(hits);
+            if round > 0 {
+                best[k] = best[k].min(start.elapsed());
+            }
+        }
+    }
+    best.map(|d| n as f64 / d.as_secs_f64() / 1e6)
+}
+
 fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
     let (bytes, r) = bake::bake(m, p, [0; 16], &mut |_| {}).unwrap();
     let s = &r.seconds;
@@ -236,5 +270,30 @@ fn main() {
                 );
             }
         }
+    }
+
+    println!(
+        "\n## Where the data come from (Mrays/s; camera rays that hit, closest hit, one thread)\n"
+    );
+    println!(
+        "The same queries in order, shuffled, and cycling through 256 rays whose data stay in the caches; the last column is the share of the stream's time that the cycle does not spend.\n"
+    );
+    println!(
+        "| asset | rays | in order | shuffled | 256-ray cycle | cycle / in order | time waiting |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, a) in &assets {
+        let t = Tracer::new(a.view(), Accel::LineSpace);
+        let hits: Vec<Ray> = camera_rays(a, 640, 480)
+            .into_iter()
+            .filter(|r| t.closest_hit(r).unwrap().is_some())
+            .collect();
+        let [ord, shuf, cyc] = cache_rates(&t, &hits);
+        println!(
+            "| {name} | {} | {ord:.2} | {shuf:.2} | {cyc:.2} | {:.2} | {:.0}% |",
+            hits.len(),
+            cyc / ord,
+            100.0 * (1.0 - ord / cyc)
+        );
     }
 }
