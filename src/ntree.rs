@@ -48,10 +48,11 @@ impl Grid {
 
 /// Builds the tree over `tris` (vertices per triangle); `kept` lists the
 /// triangles to insert. `on_level` is called after each level is done.
-/// `None` once a level holds more than `max_refs` (node, triangle) overlaps:
-/// a level never holds more than the next (the children's enlarged cells
-/// cover their parent's), so the leaves would too, and the work stays
-/// bounded by the budget whatever the triangles span.
+/// `None` once a level holds more than `max_refs` (node, triangle) overlaps,
+/// so that the work stays bounded whatever the triangles span. The
+/// children's enlarged cells cover their parent's, so a level holds no more
+/// overlaps than the next, up to the `f64` test's rounding where a triangle
+/// only touches an enlarged face.
 pub fn build(
     grid: Grid,
     tris: &[[f32; 9]],

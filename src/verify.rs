@@ -125,12 +125,14 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
         n,
         depth: h.depth,
     };
-    // No level of the rebuilt tree may hold more references than the file's
-    // leaves; past that it is not built on (the file may be hostile).
-    let Some(tree) = ntree::build(grid, v.triangles, &kept, h.leaf_refs as usize, |_| {}) else {
+    // A level of the rebuilt tree holds about as many references as the
+    // file's leaves, never more but for rounding at enlarged faces: twice
+    // that and more, it is not built on (the file may be hostile).
+    let budget = 2 * h.leaf_refs as usize + 4096;
+    let Some(tree) = ntree::build(grid, v.triangles, &kept, budget, |_| {}) else {
         return Err(format!(
-            "the file's triangles overlap more cells than its {} leaf references list \
-             (a cell lacks a triangle it touches)",
+            "the file's triangles overlap more than twice as many cells as its {} leaf \
+             references list (a cell lacks a triangle it touches)",
             h.leaf_refs
         ));
     };

@@ -1426,8 +1426,10 @@ mod tests {
             push: push(&src, &dst, 0, n),
             groups: [n / 64, 1, 1],
         };
+        // GPU seconds (a context's device has timestamps).
         let timed = ctx.run(&kernel, &vec![one.clone(); 64]).unwrap();
-        let count = (64.0 * 0.25 / timed.max(1e-9)).clamp(64.0, 65536.0) as usize;
+        assert!(timed > 0.0, "64 dispatches timed at {timed} s");
+        let count = (64.0 * 0.25 / timed).clamp(64.0, 65536.0) as usize;
         let run = vec![one; count];
         ctx.set_timeout(0.0);
         match ctx.run(&kernel, &run) {
