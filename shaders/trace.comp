@@ -64,6 +64,12 @@ float madd(float a, float b, float c) {
     return r;
 }
 
+// a + b, one rounding, never reassociated (as madd, for loops).
+float addp(float a, float b) {
+    precise float r = a + b;
+    return r;
+}
+
 float max3(vec3 v) { return max(v.x, max(v.y, v.z)); }
 float min3(vec3 v) { return min(v.x, min(v.y, v.z)); }
 double max3d(dvec3 v) { return max(v.x, max(v.y, v.z)); }
@@ -113,7 +119,10 @@ Prep prepare(vec3 origin, vec3 dir) {
     float m = max3(abs(dir));
     int e = exponent(m);
     int h = (-e) / 2;
-    p.d = dir * pow2f(clamp(h, -126, 127)) * pow2f(clamp(-e - h, -126, 127));
+    // precise: two exact scalings, in this order (reassociated, the
+    // product of the factors could overflow).
+    precise vec3 d = dir * pow2f(clamp(h, -126, 127)) * pow2f(clamp(-e - h, -126, 127));
+    p.d = d;
     p.o = origin;
     p.e = e;
     vec3 a = abs(p.d);
@@ -136,6 +145,9 @@ Prep prepare(vec3 origin, vec3 dir) {
 
 float to_internal_t(Prep p, float t) { return narrow(double(t) * pow2d(p.e)); }
 float to_user_t(Prep p, float t) { return narrow(double(t) * pow2d(-p.e)); }
+// A query's internal tmax: no hit beyond FLT_MAX in the caller's units
+// counts, since its t could not be reported (trace::setup).
+float internal_tmax(Prep p, float tmax) { return min(to_internal_t(p, tmax), to_internal_t(p, FLT_MAX)); }
 
 float vtx(TriList tl, uint prim, uint i, int k) { return tl.t[prim].v[3u * i + uint(k)]; }
 
@@ -439,7 +451,7 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
     mail_next = 0u;
     int nn = int(n);
     for (;;) {
-        if (best_t + slack < stack_[sp].t_cur) return have;
+        if (addp(best_t, slack) < stack_[sp].t_cur) return have;
         vec3 tn = stack_[sp].next;
         int axis = tn.x < tn.y ? (tn.x < tn.z ? 0 : 2) : (tn.y < tn.z ? 1 : 2);
         float t_exit = tn[axis];
@@ -462,7 +474,7 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
             uint child = children.w[node] + word.rank + uint(bitCount(bits & (b - 1u)));
             if (sp + 1u == A.depth) {
                 if (leaf(A, child, p, tmin, tmax, any, have, bt, bprim, bu, bv)) return true;
-                if (have) best_t = bt - t_shift;
+                if (have) best_t = addp(bt, -t_shift);
             } else {
                 vec3 base = stack_[sp].base;
                 vec3 cbase = vec3(madd(base.x, float(idx.x), sc.x), madd(base.y, float(idx.y), sc.y),
@@ -470,7 +482,7 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
                 float c_near = -INF;
                 int c_in = 0;
                 for (int k = 0; k < 3; k++) {
-                    float e = w_pos[k] ? cbase[k] : cbase[k] + sc[k];
+                    float e = w_pos[k] ? cbase[k] : addp(cbase[k], sc[k]);
                     if (e > c_near) {
                         c_near = e;
                         c_in = k;
@@ -642,7 +654,7 @@ void visit_closest(uint i, vec3 origin, vec3 dir, float tmin, float tmax,
     float t, u, v;
     uint prim;
     Early none = Early(0xffffffffu, INF, 0ul);
-    if (!walk(A, p, to_internal_t(p, lr.tmin), to_internal_t(p, lr.tmax), false, none, t, prim, u, v)) return;
+    if (!walk(A, p, to_internal_t(p, lr.tmin), internal_tmax(p, lr.tmax), false, none, t, prim, u, v)) return;
     float tw = world_t(lr, to_user_t(p, t));
     if (!have || tw < bt || (tw == bt && i < binst)) {
         have = true;
@@ -757,7 +769,7 @@ bool visit_any(uint i, vec3 origin, vec3 dir, float tmin, float tmax) {
     }
     float t, u, v;
     uint prim;
-    return walk(A, p, to_internal_t(p, lr.tmin), to_internal_t(p, lr.tmax), true, early, t, prim, u, v);
+    return walk(A, p, to_internal_t(p, lr.tmin), internal_tmax(p, lr.tmax), true, early, t, prim, u, v);
 }
 
 bool occluded(vec3 origin, vec3 dir, float tmin, float tmax) {

@@ -161,7 +161,11 @@ fn setup(ray: &Ray) -> Result<Setup, RayError> {
     let pr = Prepared::new(ray.origin, ray.dir)?;
     Ok(Setup {
         tmin: pr.to_internal_t(ray.tmin),
-        tmax: pr.to_internal_t(ray.tmax),
+        // No hit beyond f32::MAX in the caller's units counts: its `t`
+        // could not be reported (with a tiny direction, a near hit's `t`
+        // is huge). Both scalings are by a power of two, so a hit within
+        // this bound converts back to a finite `t`.
+        tmax: pr.to_internal_t(ray.tmax).min(pr.to_internal_t(f32::MAX)),
         pr,
     })
 }

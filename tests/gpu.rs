@@ -225,6 +225,21 @@ fn adversarial_rays(world: &World, rng: &mut common::Rng) -> Vec<RayRecord> {
             _ => push(inside, rng.unit(), 0.0, 0.0),
         }
     }
+    // Directions so short that a hit's `t` would pass f32::MAX (no hit) or
+    // nearly (a hit), subnormal ones too.
+    for k in 0..10 {
+        let b = boxes[k % boxes.len()];
+        let target = (b.min + b.max) * 0.5;
+        let outside = target + (b.max - b.min).max_element() * 2.0 * Vec3::new(0.3, 0.5, 0.8);
+        for s in [1e-36, 1e-38, 1e-41, 1e-45] {
+            push(
+                outside,
+                (target - outside).normalize() * s,
+                0.0,
+                f32::INFINITY,
+            );
+        }
+    }
     let bad = [
         (Vec3::NAN, Vec3::X, 0.0, 1.0),
         (Vec3::ZERO, Vec3::ZERO, 0.0, 1.0),

@@ -993,6 +993,45 @@ fn refusal(r: &Ray) -> Option<RayError> {
     }
 }
 
+/// A ray whose direction is so short that its hit lies beyond f32::MAX in
+/// its own units has no hit to report: every accel and the world answer a
+/// miss, any hit included, where a slightly longer direction hits.
+#[test]
+fn a_hit_beyond_f32_max_is_no_hit() {
+    let sphere = bake_mesh(&generate::icosphere(2), 4, 2);
+    let dir = tempfile::tempdir().unwrap();
+    let scene = Scene::load(
+        &small_scene(dir.path(), r#"(mesh: "sphere")"#),
+        &load_opts(),
+        &mut |_| {},
+    )
+    .unwrap();
+    let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let origin = Vec3::new(0.01, 0.02, 5.0);
+    // The sphere's near side is about 4 away: t about 4 / |d|.
+    for (len, hits) in [
+        (1e-37f32, true),
+        (1e-38, false),
+        (1e-40, false),
+        (1e-45, false),
+    ] {
+        let ray = Ray::new(origin, Vec3::new(0.0, 0.0, -len));
+        for accel in [Accel::LineSpace, Accel::Tree, Accel::Brute] {
+            let t = Tracer::new(sphere.view(), accel);
+            let hit = t.closest_hit(&ray).unwrap();
+            assert_eq!(hit.is_some(), hits, "{accel:?} |d| {len:e}: {hit:?}");
+            assert!(hit.is_none_or(|h| h.t.is_finite() && h.t > 1e37));
+            assert_eq!(t.any_hit(&ray).unwrap(), hits, "{accel:?} |d| {len:e}");
+        }
+        let w = world
+            .closest_hit(origin, ray.dir, 0.0, f32::INFINITY)
+            .unwrap();
+        assert_eq!(w.is_some(), hits, "world |d| {len:e}: {w:?}");
+        let o = world.occluded(origin, ray.dir, 0.0, f32::INFINITY, Shadow::Exact);
+        assert_eq!(o.unwrap(), hits, "world |d| {len:e}");
+    }
+}
+
 #[test]
 fn non_finite_rays_are_errors_never_panics() {
     let sphere = bake_mesh(&generate::icosphere(2), 4, 2);
@@ -1079,6 +1118,11 @@ fn non_finite_rays_are_errors_never_panics() {
                         "{accel:?} {s:?} {r:?}: {o:?}"
                     );
                 }
+                // A hit reports a finite `t` (one beyond f32::MAX, as a
+                // tiny direction gives, is no hit).
+                if let Ok(Some(h)) = got {
+                    prop_assert!(h.t.is_finite(), "{accel:?} {r:?}: {h:?}");
+                }
                 // Finite rays, however extreme: the structure agrees with brute force.
                 if let (Ok(a), Ok(b), Ok(any)) = (got, &brute, any) {
                     if !same_hit(a, *b) || any != b.is_some() {
@@ -1108,6 +1152,7 @@ fn non_finite_rays_are_errors_never_panics() {
             "brute world {r:?}: {wb:?}"
         );
         if let (Ok(a), Ok(b)) = (&w, &wb) {
+            prop_assert!(a.is_none_or(|h| h.t.is_finite()), "world {r:?}: {a:?}");
             prop_assert!(
                 a.map(|h| (h.instance, h.prim)) == b.map(|h| (h.instance, h.prim)),
                 "world {r:?}: {a:?} vs brute {b:?}"

@@ -9,7 +9,17 @@ cd "$(dirname "$0")/.."
 if command -v vulkaninfo >/dev/null; then
     vulkaninfo --summary 2>/dev/null | sed -n '/^Devices:/,$p' | grep -E "deviceName|deviceType|apiVersion|driverInfo" || true
 fi
-if ! ls /usr/share/vulkan/explicit_layer.d/*alidation* >/dev/null 2>&1; then
+# The layer is found as the loader finds it: its manifest in a system
+# folder or in VK_LAYER_PATH / VK_ADD_LAYER_PATH (an SDK's setup sets these).
+has_validation() {
+    local IFS=: dir
+    for dir in ${VK_LAYER_PATH:-} ${VK_ADD_LAYER_PATH:-} /usr/local/share/vulkan/explicit_layer.d \
+        /usr/share/vulkan/explicit_layer.d /etc/vulkan/explicit_layer.d; do
+        [ -n "$dir" ] && ls "$dir"/*alidation*.json >/dev/null 2>&1 && return 0
+    done
+    return 1
+}
+if ! has_validation; then
     echo "the Khronos validation layer is not installed: the GPU tests run without it"
     export LINESPACE_VK_VALIDATION=0
 fi

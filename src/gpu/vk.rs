@@ -82,7 +82,9 @@ pub fn spirv_words(bytes: &[u8]) -> Vec<u32> {
         .collect()
 }
 
-/// SPIR-V execution modes and the capabilities that enable them.
+/// SPIR-V float-control execution modes and the capabilities that enable
+/// them.
+const DENORM_PRESERVE: (u32, u32) = (4459, 4464);
 const SIGNED_ZERO_INF_NAN_PRESERVE: (u32, u32) = (4461, 4466);
 const ROUNDING_MODE_RTE: (u32, u32) = (4462, 4467);
 
@@ -95,19 +97,37 @@ const ROUNDING_MODE_RTE: (u32, u32) = (4462, 4467);
 /// # Panics
 /// If `spirv` is not a SPIR-V module of version 1.4 or later.
 pub fn with_float_controls(spirv: &[u32]) -> Vec<u32> {
+    let modes: Vec<_> = [SIGNED_ZERO_INF_NAN_PRESERVE, ROUNDING_MODE_RTE]
+        .into_iter()
+        .flat_map(|m| [32, 64].map(|w| (m, w)))
+        .collect();
+    with_modes(spirv, &modes)
+}
+
+/// `spirv` with each `((mode, capability), width)` of `modes` declared for
+/// every entry point, and each capability it lacks declared once.
+///
+/// # Panics
+/// If `spirv` is not a SPIR-V module of version 1.4 or later.
+fn with_modes(spirv: &[u32], modes: &[((u32, u32), u32)]) -> Vec<u32> {
     assert!(
         spirv.len() >= 5 && spirv[0] == 0x0723_0203 && spirv[1] >= 0x0001_0400,
         "SPIR-V 1.4 or later"
     );
     let mut out = spirv[..5].to_vec();
     let (mut entries, mut modes_at, mut caps_at) = (Vec::new(), None, None);
+    let mut have = Vec::new();
     let mut at = 5;
     while at < spirv.len() {
         let (len, op) = ((spirv[at] >> 16) as usize, spirv[at] & 0xffff);
         assert!(len > 0 && at + len <= spirv.len(), "malformed SPIR-V");
         match op {
-            17 => caps_at = Some(out.len() + len),  // OpCapability
-            15 => entries.push(spirv[at + 2]),      // OpEntryPoint: its id
+            17 => {
+                // OpCapability
+                caps_at = Some(out.len() + len);
+                have.push(spirv[at + 1]);
+            }
+            15 => entries.push(spirv[at + 2]), // OpEntryPoint: its id
             16 => modes_at = Some(out.len() + len), // OpExecutionMode
             _ => {}
         }
@@ -115,24 +135,88 @@ pub fn with_float_controls(spirv: &[u32]) -> Vec<u32> {
         at += len;
     }
     let modes_at = modes_at.expect("an OpExecutionMode (the workgroup size)");
-    let modes: Vec<u32> = entries
+    let declared: Vec<u32> = entries
         .iter()
         .flat_map(|&e| {
-            [SIGNED_ZERO_INF_NAN_PRESERVE.0, ROUNDING_MODE_RTE.0]
-                .into_iter()
-                .flat_map(move |m| [32, 64].map(|w| [(4 << 16) | 16, e, m, w]))
+            modes
+                .iter()
+                .map(move |&((m, _), w)| [(4 << 16) | 16, e, m, w])
         })
         .flatten()
         .collect();
-    out.splice(modes_at..modes_at, modes);
+    out.splice(modes_at..modes_at, declared);
     let caps_at = caps_at.expect("an OpCapability");
+    let mut caps: Vec<u32> = Vec::new();
+    for &((_, c), _) in modes {
+        if !have.contains(&c) && !caps.contains(&c) {
+            caps.push(c);
+        }
+    }
     out.splice(
         caps_at..caps_at,
-        [SIGNED_ZERO_INF_NAN_PRESERVE.1, ROUNDING_MODE_RTE.1]
-            .into_iter()
-            .flat_map(|c| [(2 << 16) | 17, c]),
+        caps.into_iter().flat_map(|c| [(2 << 16) | 17, c]),
     );
     out
+}
+
+/// The float controls a kernel gets on top of [`with_float_controls`]'s,
+/// where the device offers them: denormals preserved (the CPU never
+/// flushes them; without the mode a driver may), and round-to-nearest-even
+/// for 16-bit floats where the device sets rounding modes of several widths
+/// only together. Each is declared for a set of widths the device's
+/// independence setting allows, or not at all.
+fn device_modes(p: &vk::PhysicalDeviceVulkan12Properties) -> Vec<((u32, u32), u32)> {
+    use vk::ShaderFloatControlsIndependence as Ind;
+    // The widths to declare `mode` at, wanting 32 and 64, given which
+    // widths support it ([16, 32, 64]) and how independently they are set.
+    let widths = |ok: [vk::Bool32; 3], ind: Ind, have: &[u32]| -> Vec<u32> {
+        let [w16, w32, w64] = ok.map(|b| b == vk::TRUE);
+        let mut v = Vec::new();
+        match ind {
+            Ind::ALL => v.extend(
+                [(w32, 32), (w64, 64)]
+                    .into_iter()
+                    .filter(|p| p.0)
+                    .map(|p| p.1),
+            ),
+            // 16 and 64 bits together, 32 on its own.
+            Ind::TYPE_32_ONLY => {
+                if w32 {
+                    v.push(32);
+                }
+                if w16 && w64 {
+                    v.extend([16, 64]);
+                }
+            }
+            _ if w16 && w32 && w64 => v.extend([16, 32, 64]),
+            _ => {}
+        }
+        v.retain(|w| !have.contains(w));
+        v
+    };
+    let denorm = widths(
+        [
+            p.shader_denorm_preserve_float16,
+            p.shader_denorm_preserve_float32,
+            p.shader_denorm_preserve_float64,
+        ],
+        p.denorm_behavior_independence,
+        &[],
+    );
+    let rte = widths(
+        [
+            p.shader_rounding_mode_rte_float16,
+            p.shader_rounding_mode_rte_float32,
+            p.shader_rounding_mode_rte_float64,
+        ],
+        p.rounding_mode_independence,
+        &[32, 64],
+    );
+    denorm
+        .into_iter()
+        .map(|w| (DENORM_PRESERVE, w))
+        .chain(rte.into_iter().map(|w| (ROUNDING_MODE_RTE, w)))
+        .collect()
 }
 
 /// One dispatch of a kernel: its push-constant bytes and workgroup counts.
@@ -319,6 +403,8 @@ pub struct Context {
     max_push: u32,
     timestamp_ns: f64,
     timestamp_mask: u64,
+    /// [`device_modes`]: declared in every kernel.
+    modes: Vec<((u32, u32), u32)>,
 }
 
 /// What device selection learns about one physical device.
@@ -400,13 +486,17 @@ impl Context {
             .iter()
             .any(|e| e.extension_name_as_c_str() == Ok(vk::KHR_MAINTENANCE4_NAME));
         let mut p11 = vk::PhysicalDeviceVulkan11Properties::default();
+        let mut p12 = vk::PhysicalDeviceVulkan12Properties::default();
         let mut p4 = vk::PhysicalDeviceMaintenance4Properties::default();
-        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut p11);
+        let mut props2 = vk::PhysicalDeviceProperties2::default()
+            .push_next(&mut p11)
+            .push_next(&mut p12);
         if has_maintenance4 {
             props2 = props2.push_next(&mut p4);
         }
-        // SAFETY: the chain holds a Vulkan 1.1 structure and, where the
-        // device supports its extension, a maintenance4 one.
+        // SAFETY: the chain holds Vulkan 1.1 and 1.2 structures (the device
+        // has Vulkan 1.2) and, where the device supports its extension, a
+        // maintenance4 one.
         unsafe { inst.get_physical_device_properties2(pd, &mut props2) };
         let max_bytes = if has_maintenance4 {
             p11.max_memory_allocation_size.min(p4.max_buffer_size)
@@ -470,6 +560,7 @@ impl Context {
             } else {
                 (1u64 << timestamp_bits) - 1
             },
+            modes: device_modes(&p12),
         };
         let pool_info = vk::CommandPoolCreateInfo::default()
             .queue_family_index(family)
@@ -707,6 +798,14 @@ impl Context {
         self.max_groups
     }
 
+    /// Whether kernels keep 32- and 64-bit denormals, as the CPU does (see
+    /// [`device_modes`]); where not, a driver may flush them to zero.
+    pub fn preserves_denormals(&self) -> bool {
+        [32, 64]
+            .iter()
+            .all(|w| self.modes.contains(&(DENORM_PRESERVE, *w)))
+    }
+
     /// The largest buffer this device can allocate in one piece.
     pub fn max_buffer_bytes(&self) -> u64 {
         self.max_bytes
@@ -829,9 +928,13 @@ impl Context {
             self.max_push
         );
         let d = &self.shared.device;
-        // SAFETY: valid device; `spirv` outlives the call.
+        // Float controls need SPIR-V 1.4.
+        let patched = (!self.modes.is_empty() && spirv.get(1) >= Some(&0x0001_0400))
+            .then(|| with_modes(spirv, &self.modes));
+        let code = patched.as_deref().unwrap_or(spirv);
+        // SAFETY: valid device; `code` outlives the call.
         let module = unsafe {
-            d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None)
+            d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(code), None)
         }
         .map_err(vk_err("creating a shader module"))?;
         let ranges = [vk::PushConstantRange {
@@ -1223,10 +1326,19 @@ impl Drop for Context {
 mod tests {
     use super::*;
 
-    /// A validating context, or `None` (test skipped) where Vulkan is
-    /// missing; on CI a missing Vulkan fails instead.
+    /// Whether the tests validate: unless `LINESPACE_VK_VALIDATION=0`, as
+    /// in `tests/gpu.rs` (for GPUs whose machine lacks the layer).
+    fn validating() -> bool {
+        std::env::var_os("LINESPACE_VK_VALIDATION").is_none_or(|v| v != "0")
+    }
+
+    /// A context, validating as [`validating`] says, or `None` (test
+    /// skipped) where Vulkan is missing; on CI a missing Vulkan fails
+    /// instead.
     fn context() -> Option<Context> {
-        match Context::new(&Options { validation: true }) {
+        match Context::new(&Options {
+            validation: validating(),
+        }) {
             Ok(ctx) => Some(ctx),
             Err(
                 e @ (GpuError::NoLoader(_) | GpuError::NoDevice(_) | GpuError::NoValidationLayer),
@@ -1452,6 +1564,10 @@ mod tests {
     /// shorter than the shader's block is a validation error.
     #[test]
     fn validation_messages_are_collected() {
+        if !validating() {
+            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+            return;
+        }
         let Some(ctx) = context() else { return };
         let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
         drop(ctx.kernel(&spirv, 16));
@@ -1461,6 +1577,108 @@ mod tests {
             "{messages:?}"
         );
         assert!(ctx.take_messages().is_empty());
+    }
+
+    /// The (mode, width) pairs of `spirv`'s execution modes and its
+    /// capabilities, in order.
+    fn modes_and_caps(spirv: &[u32]) -> (Vec<(u32, u32)>, Vec<u32>) {
+        let (mut modes, mut caps, mut at) = (Vec::new(), Vec::new(), 5);
+        while at < spirv.len() {
+            let (len, op) = ((spirv[at] >> 16) as usize, spirv[at] & 0xffff);
+            match op {
+                16 if len == 4 => modes.push((spirv[at + 2], spirv[at + 3])),
+                17 => caps.push(spirv[at + 1]),
+                _ => {}
+            }
+            at += len;
+        }
+        (modes, caps)
+    }
+
+    #[test]
+    fn extra_float_controls_are_declared_once_per_width() {
+        let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
+        let (modes0, caps0) = modes_and_caps(&spirv);
+        // The committed SPIR-V carries with_float_controls' modes.
+        for m in [SIGNED_ZERO_INF_NAN_PRESERVE.0, ROUNDING_MODE_RTE.0] {
+            assert!(modes0.contains(&(m, 32)) && modes0.contains(&(m, 64)));
+        }
+        assert!(!caps0.contains(&DENORM_PRESERVE.1));
+        let out = with_modes(
+            &spirv,
+            &[
+                (DENORM_PRESERVE, 32),
+                (DENORM_PRESERVE, 64),
+                (ROUNDING_MODE_RTE, 16),
+            ],
+        );
+        let (modes, caps) = modes_and_caps(&out);
+        let added: Vec<_> = modes.iter().filter(|m| !modes0.contains(m)).collect();
+        assert_eq!(
+            added,
+            [
+                &(DENORM_PRESERVE.0, 32),
+                &(DENORM_PRESERVE.0, 64),
+                &(ROUNDING_MODE_RTE.0, 16)
+            ]
+        );
+        // Each capability once: RoundingModeRTE was there already.
+        for c in [DENORM_PRESERVE.1, ROUNDING_MODE_RTE.1] {
+            assert_eq!(caps.iter().filter(|&&k| k == c).count(), 1);
+        }
+        assert_eq!(out.len(), spirv.len() + 3 * 4 + 2);
+    }
+
+    #[test]
+    fn device_modes_follow_the_independence_rules() {
+        use vk::ShaderFloatControlsIndependence as Ind;
+        let props = |denorm: [bool; 3], d_ind, rte16: bool, r_ind| {
+            let b = |x: bool| if x { vk::TRUE } else { vk::FALSE };
+            device_modes(&vk::PhysicalDeviceVulkan12Properties {
+                shader_denorm_preserve_float16: b(denorm[0]),
+                shader_denorm_preserve_float32: b(denorm[1]),
+                shader_denorm_preserve_float64: b(denorm[2]),
+                denorm_behavior_independence: d_ind,
+                shader_rounding_mode_rte_float16: b(rte16),
+                shader_rounding_mode_rte_float32: vk::TRUE,
+                shader_rounding_mode_rte_float64: vk::TRUE,
+                rounding_mode_independence: r_ind,
+                ..Default::default()
+            })
+        };
+        let dp = |w| (DENORM_PRESERVE, w);
+        let rte = |w| (ROUNDING_MODE_RTE, w);
+        // Independent widths: the ones that preserve; no 16-bit rounding.
+        assert_eq!(
+            props([false, true, true], Ind::ALL, true, Ind::ALL),
+            [dp(32), dp(64)]
+        );
+        assert_eq!(
+            props([true, true, false], Ind::ALL, false, Ind::ALL),
+            [dp(32)]
+        );
+        // 16 and 64 bits set together: both or neither.
+        assert_eq!(
+            props(
+                [false, true, true],
+                Ind::TYPE_32_ONLY,
+                true,
+                Ind::TYPE_32_ONLY
+            ),
+            [dp(32), rte(16)]
+        );
+        assert_eq!(
+            props([true, true, true], Ind::TYPE_32_ONLY, false, Ind::ALL),
+            [dp(32), dp(16), dp(64)]
+        );
+        // All widths together: all or nothing.
+        assert_eq!(props([false, true, true], Ind::NONE, false, Ind::ALL), []);
+        assert_eq!(
+            props([true, true, true], Ind::NONE, true, Ind::NONE),
+            [dp(16), dp(32), dp(64), rte(16)]
+        );
+        // lavapipe's case: nothing preserves; nothing is added.
+        assert_eq!(props([false; 3], Ind::ALL, false, Ind::ALL), []);
     }
 
     #[test]
