@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use glam::Vec3;
 use linespace::bake::{self, human_bytes, Params};
-use linespace::format::{self, Asset};
+use linespace::format::Asset;
 use linespace::mesh;
 use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
@@ -140,7 +140,7 @@ fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
 fn open_time(a: &Asset) -> (f64, f64) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bench.lsb");
-    format::write_atomic(&path, a.bytes()).unwrap();
+    linespace::output::write(&path, a.bytes()).unwrap();
     let mut times: Vec<f64> = (0..21)
         .map(|_| {
             let t = Instant::now();

@@ -27,7 +27,7 @@ use embree::sys;
 use glam::Vec3;
 use glam_obvhs::Vec3A;
 use linespace::bake::{self, human_bytes, Params};
-use linespace::format::{self, Asset};
+use linespace::format::Asset;
 use linespace::geom::triangle_is_valid;
 use linespace::image_error::{flip, DEFAULT_PPD};
 use linespace::mesh;
@@ -722,7 +722,7 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
         timed(reps, || bake::bake(&m, p, [0; 16], &mut |_| {}).unwrap());
     let dir = tempfile::tempdir().unwrap();
     let lsb = dir.path().join(format!("{name}.lsb"));
-    format::write_atomic(&lsb, &bytes).unwrap();
+    linespace::output::write(&lsb, &bytes).unwrap();
     drop(bytes);
     let open_ms = median(
         (0..21)

@@ -37,7 +37,8 @@ impl Default for Params {
 pub enum BakeError {
     #[error("{0}")]
     BadParams(String),
-    #[error("the mesh has no usable triangle ({source_triangles} triangles, all degenerate or not finite)")]
+    #[error("the mesh has no usable triangle ({source_triangles} {}, all degenerate or not finite)",
+        if *source_triangles == 1 { "triangle" } else { "triangles" })]
     NoTriangles { source_triangles: usize },
     #[error("n = {n}, depth = {depth} needs about {} of memory, more than the {} available; lower n or depth",
         human_bytes(*estimate), human_bytes(*available))]

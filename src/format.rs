@@ -6,7 +6,6 @@
 //! can take the section byte ranges named in the header as storage buffers.
 
 use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use bytemuck::{Pod, Zeroable};
@@ -234,6 +233,13 @@ impl Asset {
             source,
         };
         let file = File::open(path).map_err(io)?;
+        // A folder opens on Unix; mapping it would fail with ENODEV.
+        if file.metadata().map_err(io)?.is_dir() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "is a folder, not a file",
+            )));
+        }
         // SAFETY: the map is read-only. linespace itself never writes a file in
         // place (writes go to a temporary file that is renamed over the old one),
         // so the mapped inode does not change under us; a third party truncating
@@ -627,29 +633,4 @@ pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, Stri
     out.extend_from_slice(bytemuck::bytes_of(&header));
     out.extend_from_slice(&archive);
     Ok(out)
-}
-
-/// Writes bytes atomically: a temporary file in the target's folder, synced,
-/// then renamed over the target, so an interrupted write never leaves a
-/// partial file under the target's name.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".lsb-")
-        .suffix(".tmp")
-        .tempfile_in(dir)?;
-    tmp.write_all(bytes)?;
-    // Temporary files are private (0600); the asset is an ordinary file.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))?;
-    }
-    tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error)?;
-    Ok(())
 }

@@ -18,6 +18,7 @@ mod lanes;
 pub mod linespace;
 pub mod mesh;
 pub mod ntree;
+pub mod output;
 pub mod plot;
 pub mod probe;
 pub mod rays;

@@ -66,7 +66,7 @@ pub fn scatter_png_sized(
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&canvas.px, width, height, image::ExtendedColorType::Rgb8)
         .map_err(|e| err(&e))?;
-    crate::format::write_atomic(path, &png).map_err(|e| err(&e))
+    crate::output::write(path, &png).map_err(|e| err(&e))
 }
 
 // ---------------------------------------------------------------------------
@@ -829,6 +829,8 @@ mod tests {
     fn too_small_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         assert!(scatter_png_sized(&dir.path().join("s.png"), 50, 40, "", "", "", &[]).is_err());
-        assert!(scatter_png(&dir.path().join("no/such/dir/p.png"), "", "", "", &[]).is_err());
+        // Missing folders are made, but not through a file.
+        std::fs::write(dir.path().join("afile"), b"").unwrap();
+        assert!(scatter_png(&dir.path().join("afile/p.png"), "", "", "", &[]).is_err());
     }
 }

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use glam::Vec3;
 
 use crate::bake::{self, Params};
-use crate::format::{self, Asset};
+use crate::format::Asset;
 use crate::mesh::TriMesh;
 use crate::probe;
 use crate::rays::{parse_ray, RayLine};
@@ -118,7 +118,7 @@ pub fn tune(
         parse_rays(text, [0.0; 3], None)?;
     }
     let rounds = rounds.max(1);
-    let tmp = tempfile::tempdir_in(dir)?;
+    let tmp = crate::output::TempDir::new_in(dir)?;
     let mut baked: Vec<Asset> = vec![];
     let mut trials: Vec<Trial> = vec![];
     let mut skipped = vec![];
@@ -137,7 +137,7 @@ pub fn tune(
         };
         let bake_seconds = t.elapsed().as_secs_f64();
         let path = tmp.path().join(format!("n{}d{}.lsb", p.n, p.depth));
-        format::write_atomic(&path, &bytes)?;
+        crate::output::write(&path, &bytes)?;
         drop(bytes);
         let mut opens = vec![];
         let mut asset = None;

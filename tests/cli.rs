@@ -550,6 +550,7 @@ fn vulkan_stats_report_the_device_and_its_memory() {
     assert_eq!(j["backend"], "vulkan");
     let g = &j["gpu"];
     assert!(g["device"].as_str().is_some_and(|d| !d.is_empty()));
+    assert!(g["denormals_preserved"].is_boolean(), "{g}");
     assert!(j["frames"][0]["gpu_seconds"]
         .as_f64()
         .is_some_and(|s| s > 0.0));
@@ -601,4 +602,242 @@ fn frames_reuse_pixels_unless_told_not_to() {
     assert!(!off);
     assert_eq!(traced, [0, 0, 0]);
     assert_eq!(images, fresh);
+}
+
+/// Outputs are prepared before the work: a bake never replaces its own
+/// mesh, and a destination that cannot be written fails at once, naming
+/// what is in the way.
+#[test]
+fn outputs_are_checked_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("knot.obj");
+    std::fs::copy(KNOT, &mesh).unwrap();
+    let before = std::fs::read(&mesh).unwrap();
+    let m = mesh.to_str().unwrap();
+    let o = run(LSBAKE, &[m, "-o", m, "-q"], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("is the mesh itself"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert_eq!(std::fs::read(&mesh).unwrap(), before);
+    let file = dir.path().join("afile");
+    std::fs::write(&file, b"").unwrap();
+    let under = file.join("x.lsb");
+    let o = run(LSBAKE, &[m, "-o", under.to_str().unwrap(), "-q"], "");
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("is a file, not a folder"),
+        "{}",
+        text(&o.stderr)
+    );
+    // Missing folders are made.
+    let deep = dir.path().join("new/sub/k.lsb");
+    let o = run(
+        LSBAKE,
+        &[m, "-o", deep.to_str().unwrap(), "-q", "-n", "3", "-d", "1"],
+        "",
+    );
+    assert!(o.status.success() && deep.is_file(), "{}", text(&o.stderr));
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let cache = dir.path().to_str().unwrap();
+    for (flag, path) in [
+        ("-o", file.join("x.png")),
+        ("--stats-json", file.join("s.json")),
+    ] {
+        let o = run(
+            LSRENDER,
+            &[
+                scene,
+                "--width",
+                "16",
+                "--height",
+                "12",
+                "-q",
+                "--cache-dir",
+                cache,
+                flag,
+                path.to_str().unwrap(),
+            ],
+            "",
+        );
+        assert!(
+            !o.status.success() && text(&o.stderr).contains("is a file, not a folder"),
+            "{flag}: {}",
+            text(&o.stderr)
+        );
+    }
+    // A resolution whose images exceed the memory available is refused.
+    let need = linespace::render::frame_memory(32768, 32768, false, false);
+    if linespace::bake::available_memory().is_some_and(|m| m < need) {
+        let o = run(
+            LSRENDER,
+            &[
+                scene,
+                "--width",
+                "32768",
+                "--height",
+                "32768",
+                "--no-output",
+                "--cache-dir",
+                cache,
+            ],
+            "",
+        );
+        assert!(
+            !o.status.success() && text(&o.stderr).contains("lower the resolution"),
+            "{}",
+            text(&o.stderr)
+        );
+    }
+}
+
+/// An animation whose transform turns singular at frame 2 fails before any
+/// frame is written.
+#[test]
+fn a_failing_frame_leaves_no_frames_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let sphere = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/meshes/sphere.obj");
+    let scene = dir.path().join("kz.ron");
+    std::fs::write(
+        &scene,
+        format!(
+            r#"(camera: (eye: (0, 0, 5), target: (0, 0, 0), width: 16, height: 12),
+    lights: [Point(position: (2, 3, 4))], frames: 4,
+    materials: {{ "m": (color: (1, 1, 1)) }},
+    meshes: {{ "s": (path: "{sphere}", n: 3, depth: 1) }},
+    instances: [(mesh: "s", material: "m", animation: Keyframes([
+        (frame: 0, scale: 1), (frame: 4, scale: -1)]))])"#
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("frames/a.png");
+    let o = run(
+        LSRENDER,
+        &[
+            scene.to_str().unwrap(),
+            "-q",
+            "-o",
+            out.to_str().unwrap(),
+            "--cache-dir",
+            dir.path().to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("at frame 2: transform is singular"),
+        "{}",
+        text(&o.stderr)
+    );
+    // The folder was made when the output was checked; no frame is in it.
+    let left: Vec<_> = std::fs::read_dir(out.parent().unwrap()).unwrap().collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+/// `lsrender rays` answers each ray as it arrives (a coprocess need not
+/// close its input to get answers), and refuses options that do not apply.
+#[test]
+fn rays_answer_before_the_input_ends() {
+    let lsb = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/meshes/sphere.obj.n6d2.lsb"
+    );
+    let mut child = Command::new(LSRENDER)
+        .args(["rays", lsb])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        for _ in 0..2 {
+            let mut line = String::new();
+            stdout.read_line(&mut line).unwrap();
+            tx.send(line).unwrap();
+        }
+    });
+    for ray in ["0 0 5 0 0 -1\n", "0 0 5 0 1 -1\n"] {
+        stdin.write_all(ray.as_bytes()).unwrap();
+        stdin.flush().unwrap();
+        let answer = rx.recv_timeout(std::time::Duration::from_secs(20));
+        assert!(
+            answer.is_ok(),
+            "no answer to {ray:?} while the input stays open"
+        );
+    }
+    drop(stdin);
+    reader.join().unwrap();
+    assert!(child.wait().unwrap().success());
+    for (args, want) in [
+        (
+            &["rays", lsb, "--frame", "2"][..],
+            "--frame applies to scenes",
+        ),
+        (
+            &["rays", lsb, "--frame", "nan"][..],
+            "a frame must be finite",
+        ),
+        (&["--threads", "0", "x.ron"][..], "--threads"),
+        (&["--threads", "5000", "x.ron"][..], "--threads"),
+    ] {
+        let o = run(LSRENDER, args, "");
+        assert!(
+            !o.status.success() && text(&o.stderr).contains(want),
+            "{args:?}: {}",
+            text(&o.stderr)
+        );
+    }
+}
+
+/// An interrupted bake removes its temporary file (and exits with 130).
+#[cfg(unix)]
+#[test]
+fn an_interrupted_bake_leaves_no_temporary_file() {
+    let Some(data) = common::data_dir("the bunny, for a bake long enough to interrupt") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bunny.lsb");
+    let mut child = Command::new(LSBAKE)
+        .args([
+            data.join("stanford-bunny.obj").to_str().unwrap(),
+            "-n",
+            "8",
+            "-d",
+            "3",
+            "-q",
+            "-o",
+        ])
+        .arg(&out)
+        .spawn()
+        .unwrap();
+    // The temporary file exists from before the mesh is read.
+    let listing = || -> Vec<_> {
+        std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .collect()
+    };
+    let t = std::time::Instant::now();
+    while listing().is_empty() && t.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert_eq!(listing().len(), 1, "no temporary file appeared");
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let code = child.wait().unwrap().code();
+    if code == Some(0) {
+        // The bake won the race; its file is whole.
+        assert_eq!(listing(), [out]);
+        eprintln!("the bake ended before the interrupt; nothing to check");
+        return;
+    }
+    assert_eq!(code, Some(130));
+    assert!(listing().is_empty(), "{:?}", listing());
 }

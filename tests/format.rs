@@ -30,7 +30,7 @@ fn round_trip_is_byte_identical() {
     let bytes = small_asset_bytes();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("a.lsb");
-    format::write_atomic(&path, &bytes).unwrap();
+    linespace::output::write(&path, &bytes).unwrap();
     let asset = Asset::open(&path).unwrap();
     assert_eq!(asset.bytes(), &bytes[..]);
     let again = format::write_bytes(asset.header, &asset.to_data()).unwrap();
@@ -155,7 +155,7 @@ const GOLDEN_RAYS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/golde
 fn golden_file_keeps_loading() {
     if std::env::var("LINESPACE_BLESS").is_ok_and(|v| v == "1") {
         let bytes = bake_bytes(&generate::icosphere(2), 3, 2);
-        format::write_atomic(std::path::Path::new(GOLDEN), &bytes).unwrap();
+        linespace::output::write(std::path::Path::new(GOLDEN), &bytes).unwrap();
         let a = Asset::from_bytes(&bytes).unwrap();
         let t = Tracer::new(a.view(), Accel::Brute);
         let mut rng = Rng(11);

@@ -176,7 +176,43 @@ fn errors_name_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let lonely = dir.path().join("transforms.gltf");
     std::fs::copy(fixture("transforms.gltf"), &lonely).unwrap();
-    assert_contains(&error_text(&lonely), &["transforms.gltf:", "buffer"]);
+    assert_contains(
+        &error_text(&lonely),
+        &["transforms.gltf:", "buffer 0:", "transforms.bin is missing"],
+    );
+    // ASCII PLY: one element per line. Values that run over or fall short
+    // of their line, and data after the last element, are errors there.
+    let head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+    for (body, want) in [
+        (
+            "0 0 0 9\n1 0 0\n0 1 0\n3 0 1 2\n",
+            "10: vertex 0: more values on the line",
+        ),
+        (
+            "0 0 0\n1 0\n0 1 0\n3 0 1 2\n",
+            "11: vertex 1: the line ends before",
+        ),
+        (
+            "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n5\n",
+            "14: data after the last element",
+        ),
+    ] {
+        let p = dir.path().join("lines.ply");
+        std::fs::write(&p, format!("{head}{body}")).unwrap();
+        assert_contains(&error_text(&p), &[&format!("lines.ply:{want}")]);
+    }
+    let p = dir.path().join("blank-lines.ply");
+    std::fs::write(&p, format!("{head}0 0 0\n\n1 0 0\n0 1 0 \r\n3 0 1 2\n\n")).unwrap();
+    assert_eq!(load_ok(&p).triangles.len(), 1);
+    // NUL padding and a DOS end-of-file mark after the data are no data.
+    let p = dir.path().join("padded.ply");
+    std::fs::write(
+        &p,
+        format!("{head}0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n\0\0\u{1a}"),
+    )
+    .unwrap();
+    assert_eq!(load_ok(&p).triangles.len(), 1);
     // A buffer URI whose percent escapes are not UTF-8 (the gltf crate
     // would panic decoding it), as a mesh and in the cache's content hash.
     let bad_uri = dir.path().join("bad-uri.gltf");
@@ -196,6 +232,14 @@ fn errors_name_file_and_line() {
     std::fs::write(&cut, &glb[..40]).unwrap();
     let hash = linespace::bake::source_hash(&cut).unwrap_err().to_string();
     assert_contains(&hash, &["cut.glb:", "JSON chunk runs past the end"]);
+    // Only a primitive of lines: no triangles, and it says why.
+    assert_contains(
+        &error_text(&fixture("lines.gltf")),
+        &[
+            "lines.gltf:",
+            "no triangles: 1 primitive of points or lines",
+        ],
+    );
     let unknown = fixture("mesh.stl");
     assert!(matches!(
         load(&unknown),

@@ -487,6 +487,8 @@ fn bad_scene_files_fail_clearly() {
         (scene(cam, &ok_mesh, "scale: (1, 0, 1)"), "transform is singular"),
         (scene(cam, &ok_mesh, "scale: 1e-39"), "leaves single precision's range"),
         (scene(cam, &ok_mesh, "scale: 1e39"), "leaves single precision's range"),
+        (scene(cam, &ok_mesh, "scale: 1e200"), "leaves single precision's range (its scale overflows"),
+        (scene("eye: (0, 0, 1e20), target: (0, 0, 0)", &ok_mesh, ""), "at most 1e18 keeps camera rays finite"),
         (scene(&format!("{cam}, width: 0"), &ok_mesh, ""), "camera resolution 0x480"),
         (scene("eye: (0, 0, 5), target: (0, 0, 5)", &ok_mesh, ""), "camera.eye and camera.target coincide"),
         (scene(cam, &format!("path: {knot:?}, n: 1"), ""), "n = 1"),
@@ -502,6 +504,10 @@ fn bad_scene_files_fail_clearly() {
             "\"m\" is defined twice",
         ),
     ];
+    // A byte-order mark is no error.
+    let p = dir.path().join("bom.ron");
+    std::fs::write(&p, format!("\u{feff}{}", scene(cam, &ok_mesh, ""))).unwrap();
+    Scene::load(&p, &opts(), &mut |_| {}).unwrap();
     for (text, want) in cases {
         let p = dir.path().join("bad.ron");
         std::fs::write(&p, &text).unwrap();

@@ -6,14 +6,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use linespace::bake::{self, human_bytes, Params};
 use linespace::format::{self, Asset};
 use linespace::{tune, verify};
 
 mod cli;
-use cli::spinner;
+use cli::{clean_up_on_interrupt, spinner};
 
 /// Bake a triangle mesh (OBJ, PLY, PLY.GZ, glTF, GLB) into a line-space asset.
 #[derive(Parser)]
@@ -114,6 +114,7 @@ fn parse_params(s: &str) -> Result<Params, String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    clean_up_on_interrupt();
     let result = match cli.command {
         Some(Command::Info { file, json }) => info(&file, json),
         Some(Command::Verify { file }) => verify_file(&file),
@@ -175,7 +176,7 @@ fn run_tune(a: TuneArgs) -> Result<String> {
             anyhow::anyhow!("{}:{line}: {what}", f.display())
         }
         (tune::TuneError::NoRays, Some(f)) => anyhow::anyhow!("{}: no rays", f.display()),
-        (e, _) => anyhow::Error::new(e).context(format!("tuning in {}", dir.display())),
+        (e, _) => anyhow::Error::new(e).context(format!("tuning {}", a.mesh.display())),
     })?;
     bar.finish_and_clear();
     if a.json {
@@ -239,18 +240,31 @@ fn run_bake(a: BakeArgs) -> Result<String> {
     };
     bake::check_params(params)?;
     let out = a.output.unwrap_or_else(|| default_output(&mesh_path));
+    if linespace::output::same_file(&mesh_path, &out) {
+        bail!(
+            "the output {} is the mesh itself; name another with -o",
+            out.display()
+        );
+    }
+    // The output's temporary file first: a destination that cannot be
+    // written fails before the bake.
+    let pending = linespace::output::Pending::create(&out)
+        .with_context(|| format!("writing {}", out.display()))?;
     let bar = spinner(a.quiet);
     bar.set_message(format!("reading {}", mesh_path.display()));
     let t = Instant::now();
+    // Loading first refuses an unknown format before hashing reads it all.
+    let mesh = linespace::mesh::load(&mesh_path)?;
     let source_hash = bake::source_hash(&mesh_path)
         .with_context(|| format!("reading {}", mesh_path.display()))?;
-    let mesh = linespace::mesh::load(&mesh_path)?;
     let load_s = t.elapsed().as_secs_f64();
     let (bytes, report) = bake::bake(&mesh, params, source_hash, &mut |phase| {
         bar.set_message(phase.to_string())
     })
     .with_context(|| format!("baking {}", mesh_path.display()))?;
-    format::write_atomic(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+    pending
+        .commit(&bytes)
+        .with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
     if a.json {
         let v = serde_json::json!({

@@ -22,7 +22,7 @@ use linespace::trace::{Accel, Shadow, Tracer};
 use serde_json::json;
 
 mod cli;
-use cli::spinner;
+use cli::{clean_up_on_interrupt, spinner};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -56,8 +56,8 @@ enum Command {
         /// What answers the queries.
         #[arg(long, value_enum, default_value_t = AccelArg::Local)]
         accel: AccelArg,
-        /// Scene animation frame to answer at.
-        #[arg(long, default_value_t = 0.0)]
+        /// Scene animation frame to answer at (scenes only).
+        #[arg(long, default_value_t = 0.0, value_parser = parse_frame)]
         frame: f64,
         #[command(flatten)]
         scene: SceneArgs,
@@ -92,9 +92,9 @@ struct RenderArgs {
     /// Override the camera's image height.
     #[arg(long)]
     height: Option<u32>,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
+    /// Worker threads, 1 to 1024 (default: one per core).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    threads: Option<u16>,
     /// Write the statistics as JSON to this file.
     #[arg(long)]
     stats_json: Option<PathBuf>,
@@ -219,6 +219,14 @@ enum TlasArg {
     List,
 }
 
+fn parse_frame(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(f) if f.is_finite() => Ok(f),
+        Ok(_) => Err("a frame must be finite".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 fn parse_shadow(s: &str) -> Result<Shadow, String> {
     if s == "exact" {
         return Ok(Shadow::Exact);
@@ -262,6 +270,7 @@ fn parse_shadow(s: &str) -> Result<Shadow, String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    clean_up_on_interrupt();
     let result = match cli.command {
         Some(Command::Rays {
             target,
@@ -332,21 +341,30 @@ fn frame_path(base: &Path, k: u32, frames: u32) -> PathBuf {
         return base.to_owned();
     }
     let stem = base.file_stem().unwrap_or_default().to_string_lossy();
-    let ext = base
-        .extension()
-        .map_or("png".into(), |e| e.to_string_lossy());
+    // `image_kind_is_exr` has checked it: `.png` or `.exr`.
+    let ext = base.extension().unwrap_or_default().to_string_lossy();
     base.with_file_name(format!("{stem}-{k:04}.{ext}"))
 }
 
 fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
+            .num_threads(t.into())
             .build_global()
             .context("setting up worker threads")?;
     }
     let t_init = Instant::now();
     let mode = mode(a.accel)?;
+    // Destinations given on the command line that cannot be written fail
+    // before the scene's meshes are baked.
+    let prepare = |p: &Path| {
+        linespace::output::Pending::create(p).with_context(|| format!("writing {}", p.display()))
+    };
+    if let Some(o) = a.output.as_deref().filter(|_| !a.no_output) {
+        render::image_kind_is_exr(o)?;
+        drop(prepare(o)?);
+    }
+    let stats_file = a.stats_json.as_deref().map(prepare).transpose()?;
     let mut scene = load_scene(path, &a.scene_args, a.quiet)?;
     if let Some(w) = a.width {
         scene.camera.width = w;
@@ -363,8 +381,20 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         bail!("--frames must be at least 1");
     }
     let output = a.output.clone().unwrap_or_else(|| scene.output.clone());
+    let exr = !a.no_output && render::image_kind_is_exr(&output)?;
+    let reuse = !a.no_reuse && frames > 1;
+    // Only the CPU keeps the frame before (the GPU renders every pixel).
+    let cpu_reuse = reuse && a.scene_args.backend != BackendArg::Vulkan;
+    render::check_frame_memory(w, h, cpu_reuse, exr, linespace::bake::available_memory())?;
+    // Every frame's placements are checked before any is rendered, so that
+    // a transform that fails at frame k leaves no frames before it behind.
+    for k in 1..frames {
+        linespace::render::world::place(&scene, k as f64)?;
+    }
+    // The first frame's destination (the scene's own output too) fails
+    // now, not after the frames.
     if !a.no_output {
-        render::image_kind_is_exr(&output)?;
+        drop(prepare(&frame_path(&output, 0, frames))?);
     }
     let gp = global_params(&a.scene_args);
     let global = (mode == Mode::Global)
@@ -402,7 +432,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let (mut render_total, mut rays_total, mut gpu_total) = (0.0, 0u64, 0.0);
     let mut reused_total = 0u64;
     // One frame has nothing to reuse, nor any use for what reuse keeps.
-    let mut sequence = render::Sequence::new(!a.no_reuse && frames > 1);
+    let mut sequence = render::Sequence::new(reuse);
     for k in 0..frames {
         let t = Instant::now();
         let mut rebake_s = 0.0;
@@ -512,6 +542,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             json!({
                 "device": g.device().context().device_name(),
                 "device_type": g.device().context().device_type(),
+                "denormals_preserved": g.device().context().preserves_denormals(),
                 "upload_seconds": g.upload_seconds,
                 "render_gpu_seconds": gpu_total,
                 "mrays_per_gpu_second": rays_total as f64 / gpu_total / 1e6,
@@ -543,12 +574,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         },
         "assets": assets,
     });
-    if let Some(p) = &a.stats_json {
-        linespace::format::write_atomic(
-            p,
-            (serde_json::to_string_pretty(&stats)? + "\n").as_bytes(),
-        )
-        .with_context(|| format!("writing {}", p.display()))?;
+    if let (Some(p), Some(file)) = (&a.stats_json, stats_file) {
+        file.commit((serde_json::to_string_pretty(&stats)? + "\n").as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(g) = &gpu {
         report_validation(g);
@@ -618,8 +646,9 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
     if !g.is_null() {
         let gm = &g["memory"];
         println!(
-            "  gpu         {} ({}): setup {:.1} ms, upload {:.1} ms, kernel {:.1} ms ({:.2} Mrays/s), memory: assets {}, instances {}, image {}",
+            "  gpu         {} ({}, denormals {}): setup {:.1} ms, upload {:.1} ms, kernel {:.1} ms ({:.2} Mrays/s), memory: assets {}, instances {}, image {}",
             g["device"].as_str().unwrap_or(""), g["device_type"].as_str().unwrap_or(""),
+            if g["denormals_preserved"].as_bool() == Some(true) { "preserved" } else { "may flush" },
             f(&i["gpu_setup"]) * 1e3, f(&g["upload_seconds"]) * 1e3, f(&g["render_gpu_seconds"]) * 1e3,
             f(&g["mrays_per_gpu_second"]), b(&gm["asset_bytes"]), b(&gm["instance_bytes"]), b(&gm["image_bytes"])
         );
@@ -646,6 +675,12 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         .is_some_and(|e| e == "ron" || e == "gltf" || e == "glb");
     let stdin = std::io::stdin().lock();
     let mut out = BufWriter::new(std::io::stdout().lock());
+    if !is_scene && frame != 0.0 {
+        bail!(
+            "--frame applies to scenes; {} is an asset",
+            target.display()
+        );
+    }
     if is_scene {
         let mode = mode(accel)?;
         let scene = load_scene(target, args, true)?;
@@ -656,7 +691,11 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         if let Some(device) = gpu_device(args.backend, mode)? {
             return gpu_rays(device, &world, stdin, &mut out, any_hit, [0.0; 3], true);
         }
-        for_each_ray(stdin, [0.0; 3], |lineno, ray| {
+        for_each_ray(stdin, [0.0; 3], |input| {
+            let (lineno, ray) = match input {
+                Input::Idle => return Ok(out.flush()?),
+                Input::Ray(lineno, ray) => (lineno, ray),
+            };
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {
                 let hit = world
@@ -697,7 +736,11 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             AccelArg::Global => bail!("--accel global applies to scenes, not a single asset"),
         };
         let tracer = Tracer::new(view, accel);
-        for_each_ray(stdin, offset, |lineno, ray| {
+        for_each_ray(stdin, offset, |input| {
+            let (lineno, ray) = match input {
+                Input::Idle => return Ok(out.flush()?),
+                Input::Ray(lineno, ray) => (lineno, ray),
+            };
             let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
             if any_hit {
                 write_any(&mut out, tracer.any_hit(&ray).map_err(at)?)?;
@@ -731,9 +774,10 @@ fn write_closest(
 }
 
 /// Ray queries on the GPU, answered as the CPU answers them: batches of at
-/// most one submission's rays as they are read (so memory stays bounded and
-/// answers start before the input ends), up to the first bad line, then that
-/// line's error. `offset` is subtracted from origins (an asset's frame
+/// most one submission's rays as they are read, and whatever is read
+/// whenever the input has nothing more buffered (so memory stays bounded
+/// and answers start before the input ends), up to the first bad line, then
+/// that line's error. `offset` is subtracted from origins (an asset's frame
 /// offset); answers name the instance only `for_scene`.
 fn gpu_rays<W: Write>(
     device: Device,
@@ -760,7 +804,14 @@ fn gpu_rays<W: Write>(
         Ok(())
     };
     let mut batch = Vec::new();
-    let bad = for_each_ray(stdin, offset, |lineno, ray| {
+    let bad = for_each_ray(stdin, offset, |input| {
+        let (lineno, ray) = match input {
+            Input::Idle => {
+                answer(&mut batch, out)?;
+                return Ok(out.flush()?);
+            }
+            Input::Ray(lineno, ray) => (lineno, ray),
+        };
         ray.check()
             .map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))?;
         batch.push(RayRecord {
@@ -780,18 +831,59 @@ fn gpu_rays<W: Write>(
     bad
 }
 
-/// Parses each stdin line as a ray (origins shifted by `offset`) and hands it on.
+/// Whether standard input has data ready to read now (or its end).
+#[cfg(unix)]
+fn stdin_ready() -> bool {
+    let mut fd = libc::pollfd {
+        fd: 0,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one valid pollfd, no wait.
+    unsafe { libc::poll(&mut fd, 1, 0) > 0 }
+}
+
+#[cfg(not(unix))]
+fn stdin_ready() -> bool {
+    false
+}
+
+/// What [`for_each_ray`] hands on: a ray and its line number, or word that
+/// the input holds nothing more read ahead (the next read may wait, so the
+/// answers so far should reach the reader: `rays` can run as a coprocess).
+enum Input {
+    Ray(usize, linespace::trace::Ray),
+    Idle,
+}
+
+/// Parses each input line as a ray (origins shifted by `offset`) and hands
+/// it on, with [`Input::Idle`] before each read that may wait: when the
+/// buffer is empty and, on Unix, standard input has nothing ready. (Reads
+/// of a whole buffer bypass `input`'s own smaller buffer, so what is ready
+/// is what the descriptor has.)
 fn for_each_ray(
-    stdin: impl BufRead,
+    input: impl std::io::Read,
     offset: [f64; 3],
-    mut f: impl FnMut(usize, linespace::trace::Ray) -> Result<()>,
+    mut f: impl FnMut(Input) -> Result<()>,
 ) -> Result<()> {
-    for (i, line) in stdin.lines().enumerate() {
-        let lineno = i + 1;
-        let line = line.with_context(|| format!("stdin:{lineno}: reading"))?;
-        match parse_ray(&line, offset) {
+    let mut r = std::io::BufReader::with_capacity(1 << 20, input);
+    let mut line = String::new();
+    for lineno in 1.. {
+        if r.buffer().is_empty() && !stdin_ready() {
+            f(Input::Idle)?;
+        }
+        line.clear();
+        if r.read_line(&mut line)
+            .with_context(|| format!("stdin:{lineno}: reading"))?
+            == 0
+        {
+            break;
+        }
+        let text = line.strip_suffix('\n').unwrap_or(&line);
+        let text = text.strip_suffix('\r').unwrap_or(text);
+        match parse_ray(text, offset) {
             Ok(RayLine::Blank) => {}
-            Ok(RayLine::Ray(r)) => f(lineno, r)?,
+            Ok(RayLine::Ray(r)) => f(Input::Ray(lineno, r))?,
             Err(e) => bail!("stdin:{lineno}: {e}"),
         }
     }

@@ -18,7 +18,7 @@ pub(super) fn load(path: &Path) -> Result<TriMesh, MeshError> {
     let (document, buffers) = read(path)?;
     let mut flattener = Flattener::new(path, &buffers);
     flattener.document(&document)?;
-    Ok(flattener.mesh)
+    flattener.finish()
 }
 
 /// The contents of the buffers that `path` (`.gltf` or `.glb`) keeps in
@@ -72,7 +72,12 @@ pub fn external_buffers(path: &Path) -> Result<Vec<Vec<u8>>, MeshError> {
 pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     // Read the file here so that every error from the gltf crate is about content.
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
-    let invalid = |e: ::gltf::Error| MeshError::parse(path, None, format!("invalid glTF: {e}"));
+    let invalid = |e: ::gltf::Error| {
+        // The crate's validation errors already say "invalid glTF".
+        let e = e.to_string();
+        let e = e.strip_prefix("invalid glTF: ").unwrap_or(&e);
+        MeshError::parse(path, None, format!("invalid glTF: {e}"))
+    };
     let Gltf { document, blob } = Gltf::from_slice_without_validation(&bytes).map_err(invalid)?;
     // gltf-json's validation indexes POSITION accessors unchecked (a panic on bad
     // input), so attribute accessor indices are checked before validating.
@@ -106,6 +111,24 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
         }
     }
     let base = path.parent().unwrap_or(Path::new(""));
+    // The gltf crate's error for a missing buffer file does not name it.
+    for b in document.buffers() {
+        if let buffer::Source::Uri(uri) = b.source().clone() {
+            if let Some(name) = (!uri.contains(':'))
+                .then(|| urlencoding::decode(uri).ok())
+                .flatten()
+            {
+                let file = base.join(name.as_ref());
+                if !file.is_file() {
+                    return Err(MeshError::parse(
+                        path,
+                        None,
+                        format!("buffer {}: {} is missing", b.index(), file.display()),
+                    ));
+                }
+            }
+        }
+    }
     let buffers = ::gltf::import_buffers(&document, Some(base), blob)
         .map_err(|e| MeshError::parse(path, None, format!("loading buffers: {e}")))?;
     Ok((document, buffers))
@@ -124,7 +147,7 @@ pub fn mesh(
         .ok_or_else(|| MeshError::parse(path, None, format!("no mesh {index}")))?;
     let mut flattener = Flattener::new(path, buffers);
     flattener.mesh(&mesh, &DMat4::IDENTITY)?;
-    Ok(flattener.mesh)
+    flattener.finish()
 }
 
 /// Calls `f` with every node of the default scene (else scene 0) and its
@@ -172,6 +195,8 @@ struct Flattener<'a> {
     path: &'a Path,
     buffers: &'a [buffer::Data],
     mesh: TriMesh,
+    /// Primitives of points or lines, which hold no triangles.
+    skipped: usize,
 }
 
 impl<'a> Flattener<'a> {
@@ -180,7 +205,24 @@ impl<'a> Flattener<'a> {
             path,
             buffers,
             mesh: TriMesh::default(),
+            skipped: 0,
         }
+    }
+
+    /// The mesh; with no triangles, an error that says what was skipped.
+    fn finish(self) -> Result<TriMesh, MeshError> {
+        if self.mesh.triangles.is_empty() && self.skipped > 0 {
+            return Err(self.err(format!(
+                "no triangles: {} {} of points or lines, which hold none",
+                self.skipped,
+                if self.skipped == 1 {
+                    "primitive"
+                } else {
+                    "primitives"
+                }
+            )));
+        }
+        Ok(self.mesh)
     }
 
     fn err(&self, message: String) -> MeshError {
@@ -218,6 +260,7 @@ impl<'a> Flattener<'a> {
             mode,
             Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
         ) {
+            self.skipped += 1;
             return Ok(());
         }
         let what = format!("mesh {mesh} primitive {}", primitive.index());

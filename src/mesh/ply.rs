@@ -104,6 +104,7 @@ fn parse<R: BufRead>(mut reader: R, path: &Path) -> Result<TriMesh, MeshError> {
                 line: Vec::new(),
                 pos: 0,
                 line_no: header.lines,
+                starting: true,
             };
             read_body(&header, &mut values, path)
         }
@@ -224,6 +225,14 @@ trait Values {
     /// An integral value (list count or index).
     fn int(&mut self, ty: Scalar) -> Result<i64, Fault>;
     fn skip(&mut self, ty: Scalar) -> Result<(), Fault>;
+    /// Ends one element instance (in ASCII, its line must end there).
+    fn end_element(&mut self) -> Result<(), Fault> {
+        Ok(())
+    }
+    /// After the last element (in ASCII, only blank lines may follow).
+    fn finish(&mut self, _path: &Path) -> Result<(), MeshError> {
+        Ok(())
+    }
     /// Builds the error for a fault in instance `index` of `element`.
     fn error(&self, path: &Path, element: &str, index: usize, fault: Fault) -> MeshError;
 }
@@ -304,9 +313,12 @@ fn read_body(header: &Header, values: &mut impl Values, path: &Path) -> Result<T
                     .iter()
                     .try_for_each(|p| skip(values, p.kind))
             };
-            result.map_err(|fault| values.error(path, &name, i, fault))?;
+            result
+                .and_then(|()| values.end_element())
+                .map_err(|fault| values.error(path, &name, i, fault))?;
         }
     }
+    values.finish(path)?;
     Ok(mesh)
 }
 
@@ -372,12 +384,15 @@ fn skip(values: &mut impl Values, kind: Kind) -> Result<(), Fault> {
     }
 }
 
-/// Whitespace-separated ASCII values; errors name the line of the token.
+/// Whitespace-separated ASCII values, one element instance per line (blank
+/// lines between them are skipped); errors name the line of the token.
 struct Ascii<R> {
     reader: R,
     line: Vec<u8>,
     pos: usize,
     line_no: usize,
+    /// No value of the current element is read yet: the next starts a line.
+    starting: bool,
 }
 
 impl<R: BufRead> Ascii<R> {
@@ -387,15 +402,30 @@ impl<R: BufRead> Ascii<R> {
             if let Some(token) = next_token(&self.line, &mut pos) {
                 let start = pos - token.len();
                 self.pos = pos;
+                self.starting = false;
                 return Ok(&self.line[start..pos]);
             }
-            self.line.clear();
-            self.pos = 0;
-            if self.reader.read_until(b'\n', &mut self.line)? == 0 {
+            if !self.starting {
+                return Err(Fault::Bad(
+                    "the line ends before the element's values".into(),
+                ));
+            }
+            if !self.next_line()? {
                 return Err(Fault::Bad("unexpected end of file".into()));
             }
-            self.line_no += 1;
         }
+    }
+
+    /// Reads the next line (`\r` before its `\n` is whitespace); `false`
+    /// at the end of the file.
+    fn next_line(&mut self) -> Result<bool, Fault> {
+        self.line.clear();
+        self.pos = 0;
+        if self.reader.read_until(b'\n', &mut self.line)? == 0 {
+            return Ok(false);
+        }
+        self.line_no += 1;
+        Ok(true)
     }
 }
 
@@ -416,6 +446,44 @@ impl<R: BufRead> Values for Ascii<R> {
 
     fn skip(&mut self, _ty: Scalar) -> Result<(), Fault> {
         self.token().map(drop)
+    }
+
+    fn end_element(&mut self) -> Result<(), Fault> {
+        let mut pos = self.pos;
+        if let Some(extra) = next_token(&self.line, &mut pos) {
+            return Err(Fault::Bad(format!(
+                "more values on the line than the element has: {}",
+                show(extra)
+            )));
+        }
+        self.pos = self.line.len();
+        self.starting = true;
+        Ok(())
+    }
+
+    fn finish(&mut self, path: &Path) -> Result<(), MeshError> {
+        loop {
+            // NUL padding and a DOS end-of-file mark (^Z) are no data.
+            for b in &mut self.line[self.pos..] {
+                if *b == 0 || *b == 0x1a {
+                    *b = b' ';
+                }
+            }
+            let mut pos = self.pos;
+            if let Some(extra) = next_token(&self.line, &mut pos) {
+                return Err(MeshError::parse(
+                    path,
+                    Some(self.line_no),
+                    format!("data after the last element: {}", show(extra)),
+                ));
+            }
+            match self.next_line() {
+                Ok(true) => {}
+                Ok(false) => return Ok(()),
+                Err(Fault::Io(e)) => return Err(MeshError::io(path, e)),
+                Err(Fault::Bad(m)) => return Err(MeshError::parse(path, Some(self.line_no), m)),
+            }
+        }
     }
 
     fn error(&self, path: &Path, element: &str, index: usize, fault: Fault) -> MeshError {

@@ -487,6 +487,34 @@ fn srgb8(x: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
+/// About the peak memory a `w`×`h` render needs: per pixel about 31 bytes
+/// for one PNG frame, 55 with EXR, and 106 for frames that reuse the one
+/// before (peak RSS at 1024² and 2048², default scene), rounded up.
+pub fn frame_memory(w: u32, h: u32, reuse: bool, exr: bool) -> u64 {
+    let per_pixel = if reuse { 112 } else { 36 } + if exr { 28 } else { 0 };
+    u64::from(w) * u64::from(h) * per_pixel
+}
+
+/// Refuses a render whose [`frame_memory`] exceeds `available` (where
+/// known), before any work.
+pub fn check_frame_memory(
+    w: u32,
+    h: u32,
+    reuse: bool,
+    exr: bool,
+    available: Option<u64>,
+) -> Result<()> {
+    let need = frame_memory(w, h, reuse, exr);
+    match available {
+        Some(m) if need > m => anyhow::bail!(
+            "{w}x{h} needs about {} of memory, more than the {} available; lower the resolution",
+            crate::bake::human_bytes(need),
+            crate::bake::human_bytes(m)
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// Whether `path` names an EXR (else a PNG) image; other extensions are errors.
 pub fn image_kind_is_exr(path: &Path) -> Result<bool> {
     match path.extension().map(|e| e.to_ascii_lowercase()) {
@@ -557,10 +585,24 @@ impl Frame {
                 .write_to(&mut bytes, image::ImageFormat::Png)
         }
         .with_context(|| format!("encoding {}", path.display()))?;
-        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
-        crate::format::write_atomic(path, bytes.get_ref())
+        crate::output::write(path, bytes.get_ref())
             .with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_frame_memory;
+
+    #[test]
+    fn renders_beyond_the_memory_available_are_refused() {
+        let gib = 1u64 << 30;
+        assert!(check_frame_memory(640, 480, true, true, Some(gib)).is_ok());
+        let e = check_frame_memory(32768, 32768, false, false, Some(16 * gib)).unwrap_err();
+        assert!(format!("{e}").contains("lower the resolution"), "{e}");
+        assert!(check_frame_memory(32768, 32768, false, false, None).is_ok());
+        // Frames that reuse the one before need about three times as much.
+        assert!(check_frame_memory(8192, 8192, false, false, Some(4 * gib)).is_ok());
+        assert!(check_frame_memory(8192, 8192, true, false, Some(4 * gib)).is_err());
     }
 }

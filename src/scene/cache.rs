@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 
 use crate::bake::{self, Params};
-use crate::format::{self, Asset};
+use crate::format::Asset;
 
 /// How an asset was obtained, for reports.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -129,11 +129,7 @@ pub fn resolve_part(
     let bake_seconds = t.elapsed().as_secs_f64();
     let mut errors = Vec::new();
     for c in &candidates {
-        let written = c
-            .parent()
-            .map_or(Ok(()), std::fs::create_dir_all)
-            .and_then(|()| format::write_atomic(c, &bytes));
-        match written {
+        match crate::output::write(c, &bytes) {
             Ok(()) => {
                 let t = Instant::now();
                 let asset = Asset::open(c)?;
@@ -151,7 +147,7 @@ pub fn resolve_part(
         }
     }
     anyhow::bail!(
-        "baked {} but could not cache it anywhere ({}); pass --cache-dir",
+        "baked {} but could not cache it anywhere ({}); pass a writable --cache-dir",
         path.display(),
         errors.join("; ")
     )

@@ -249,6 +249,9 @@ impl SceneDesc {
     pub fn parse(text: &str, path: &Path) -> Result<SceneDesc, DescError> {
         let opts = ron::Options::default()
             .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+        // Some editors start UTF-8 files with a byte-order mark; RON does not
+        // expect one (columns on line 1 count from after it).
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let desc: SceneDesc = opts.from_str(text).map_err(|e| DescError {
             path: path.to_owned(),
             at: Some((e.position.line, e.position.col)),
@@ -280,10 +283,18 @@ impl SceneDesc {
                 c.fov
             ));
         }
-        let view = Vec3::from(c.target) - Vec3::from(c.eye);
-        let up = Vec3::from(c.up);
+        // In f64: far eyes would overflow these products in f32.
+        let view = Vec3::from(c.target).as_dvec3() - Vec3::from(c.eye).as_dvec3();
+        let up = Vec3::from(c.up).as_dvec3();
         if !(view.length() > 0.0) {
             return Err("camera.eye and camera.target coincide".into());
+        }
+        // Camera rays are made in f32, which squares this distance.
+        if !(view.length() <= 1e18) {
+            return Err(format!(
+                "camera.eye is {:.3e} from camera.target; at most 1e18 keeps camera rays finite",
+                view.length()
+            ));
         }
         if !(view.cross(up).length() > 1e-6 * view.length() * up.length()) {
             return Err("camera.up is parallel to the view direction (or zero)".into());
@@ -343,7 +354,10 @@ impl SceneDesc {
             }
         }
         for (name, m) in &self.meshes {
-            let baked = m.path.extension().is_some_and(|e| e == "lsb");
+            let baked = m
+                .path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("lsb"));
             if baked && (m.n.is_some() || m.depth.is_some()) {
                 return Err(format!(
                     "meshes.{name}: n and depth are fixed in the baked file {}; remove them",

@@ -471,6 +471,12 @@ pub fn check_affine(m: &DAffine3) -> Result<(), String> {
         return Err("transform is not finite".into());
     }
     let scale = l.x_axis.length() * l.y_axis.length() * l.z_axis.length();
+    if !(scale.is_finite() && l.determinant().is_finite()) {
+        let largest = l.abs().to_cols_array().into_iter().fold(0.0, f64::max);
+        return Err(format!(
+            "transform leaves single precision's range (its scale overflows; largest entry {largest:e})"
+        ));
+    }
     if !(l.determinant().abs() > 1e-9 * scale) || scale == 0.0 {
         return Err(format!(
             "transform is singular (determinant {:e}); it must map space onto space",

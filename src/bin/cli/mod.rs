@@ -13,3 +13,14 @@ pub fn spinner(quiet: bool) -> indicatif::ProgressBar {
     b.enable_steady_tick(std::time::Duration::from_millis(100));
     b
 }
+
+/// Makes SIGINT, SIGTERM and SIGHUP remove the temporary files the process holds
+/// (`linespace::output`) before it exits with status 130, so an interrupted
+/// run leaves no more behind than a failed one.
+pub fn clean_up_on_interrupt() {
+    // Fails only where a handler is set already.
+    let _ = ctrlc::set_handler(|| {
+        linespace::output::remove_pending();
+        std::process::exit(130);
+    });
+}
