@@ -41,7 +41,7 @@ pub enum BakeError {
         if *source_triangles == 1 { "triangle" } else { "triangles" })]
     NoTriangles { source_triangles: usize },
     #[error("n = {n}, depth = {depth} needs about {} of memory, more than the {} available; lower n or depth",
-        human_bytes(*estimate), human_bytes(*available))]
+        distinct_bytes(*estimate, *available).0, distinct_bytes(*estimate, *available).1)]
     TooMuchMemory {
         n: u32,
         depth: u32,
@@ -429,8 +429,31 @@ pub fn human_bytes(b: u64) -> String {
     }
 }
 
+/// [`human_bytes`] of `a` and `b`, or their exact byte counts where the
+/// rounded forms would read the same ("more than the 21.9 GiB available"
+/// beside a need of 21.9 GiB says nothing).
+pub fn distinct_bytes(a: u64, b: u64) -> (String, String) {
+    let (x, y) = (human_bytes(a), human_bytes(b));
+    if x != y {
+        return (x, y);
+    }
+    (format!("{a} bytes"), format!("{b} bytes"))
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn distinct_bytes_tell_close_sizes_apart() {
+        use super::distinct_bytes;
+        assert_eq!(
+            distinct_bytes(3 << 30, 1 << 30),
+            ("3.0 GiB".into(), "1.0 GiB".into())
+        );
+        let (a, b) = distinct_bytes((219 << 30) / 10 + 5, (219 << 30) / 10);
+        assert_ne!(a, b);
+        assert!(a.ends_with(" bytes"), "{a}");
+    }
+
     /// The streamed hash is XXH3-128 of the whole file, across buffer
     /// boundaries and an odd tail.
     #[test]

@@ -638,6 +638,20 @@ fn outputs_are_checked_before_the_work() {
         "",
     );
     assert!(o.status.success() && deep.is_file(), "{}", text(&o.stderr));
+    assert!(text(&o.stderr).is_empty(), "{}", text(&o.stderr));
+    // Another extension is written, with a warning.
+    let odd = dir.path().join("k.bin");
+    let o = run(
+        LSBAKE,
+        &[m, "-o", odd.to_str().unwrap(), "-q", "-n", "3", "-d", "1"],
+        "",
+    );
+    assert!(o.status.success() && odd.is_file());
+    assert!(
+        text(&o.stderr).contains("does not end in .lsb"),
+        "{}",
+        text(&o.stderr)
+    );
     let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
     let cache = dir.path().to_str().unwrap();
     for (flag, path) in [

@@ -506,11 +506,12 @@ pub fn check_frame_memory(
 ) -> Result<()> {
     let need = frame_memory(w, h, reuse, exr);
     match available {
-        Some(m) if need > m => anyhow::bail!(
-            "{w}x{h} needs about {} of memory, more than the {} available; lower the resolution",
-            crate::bake::human_bytes(need),
-            crate::bake::human_bytes(m)
-        ),
+        Some(m) if need > m => {
+            let (need, m) = crate::bake::distinct_bytes(need, m);
+            anyhow::bail!(
+                "{w}x{h} needs about {need} of memory, more than the {m} available; lower the resolution"
+            )
+        }
         _ => Ok(()),
     }
 }
