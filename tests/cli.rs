@@ -751,10 +751,12 @@ fn a_failing_frame_leaves_no_frames_behind() {
 /// close its input to get answers), and refuses options that do not apply.
 #[test]
 fn rays_answer_before_the_input_ends() {
-    let lsb = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/scenes/meshes/sphere.obj.n6d2.lsb"
-    );
+    let dir = tempfile::tempdir().unwrap();
+    let sphere = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/meshes/sphere.obj");
+    let lsb = dir.path().join("sphere.lsb");
+    let lsb = lsb.to_str().unwrap();
+    let o = run(LSBAKE, &[sphere, "-o", lsb, "-q", "-n", "4", "-d", "2"], "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
     let mut child = Command::new(LSRENDER)
         .args(["rays", lsb])
         .stdin(Stdio::piped())
