@@ -105,7 +105,8 @@ pub fn with_float_controls(spirv: &[u32]) -> Vec<u32> {
 }
 
 /// `spirv` with each `((mode, capability), width)` of `modes` declared for
-/// every entry point, and each capability it lacks declared once.
+/// every entry point where it is not yet, and each capability it lacks
+/// declared once.
 ///
 /// # Panics
 /// If `spirv` is not a SPIR-V module of version 1.4 or later.
@@ -116,7 +117,7 @@ fn with_modes(spirv: &[u32], modes: &[((u32, u32), u32)]) -> Vec<u32> {
     );
     let mut out = spirv[..5].to_vec();
     let (mut entries, mut modes_at, mut caps_at) = (Vec::new(), None, None);
-    let mut have = Vec::new();
+    let (mut have, mut have_modes) = (Vec::new(), Vec::new());
     let mut at = 5;
     while at < spirv.len() {
         let (len, op) = ((spirv[at] >> 16) as usize, spirv[at] & 0xffff);
@@ -128,7 +129,13 @@ fn with_modes(spirv: &[u32], modes: &[((u32, u32), u32)]) -> Vec<u32> {
                 have.push(spirv[at + 1]);
             }
             15 => entries.push(spirv[at + 2]), // OpEntryPoint: its id
-            16 => modes_at = Some(out.len() + len), // OpExecutionMode
+            16 => {
+                // OpExecutionMode: entry, mode and (for float controls) width
+                modes_at = Some(out.len() + len);
+                if len == 4 {
+                    have_modes.push([spirv[at + 1], spirv[at + 2], spirv[at + 3]]);
+                }
+            }
             _ => {}
         }
         out.extend_from_slice(&spirv[at..at + len]);
@@ -142,6 +149,7 @@ fn with_modes(spirv: &[u32], modes: &[((u32, u32), u32)]) -> Vec<u32> {
                 .iter()
                 .map(move |&((m, _), w)| [(4 << 16) | 16, e, m, w])
         })
+        .filter(|d| !have_modes.contains(&[d[1], d[2], d[3]]))
         .flatten()
         .collect();
     out.splice(modes_at..modes_at, declared);
@@ -1627,6 +1635,43 @@ mod tests {
             assert_eq!(caps.iter().filter(|&&k| k == c).count(), 1);
         }
         assert_eq!(out.len(), spirv.len() + 3 * 4 + 2);
+        // Patching again adds nothing.
+        assert_eq!(
+            with_modes(&out, &[(DENORM_PRESERVE, 32), (ROUNDING_MODE_RTE, 64)]),
+            out
+        );
+    }
+
+    /// The validation layer (spirv-val) accepts a module with every extra
+    /// mode declared; on a device without them (lavapipe) it says only that
+    /// the device lacks them, where one has them it says nothing.
+    #[test]
+    fn modules_with_extra_float_controls_are_valid_spirv() {
+        if !validating() {
+            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+            return;
+        }
+        let Some(ctx) = context() else { return };
+        let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
+        let extra = [
+            (DENORM_PRESERVE, 32),
+            (DENORM_PRESERVE, 64),
+            (ROUNDING_MODE_RTE, 16),
+        ];
+        let patched = with_modes(&spirv, &extra);
+        let kernel = ctx.kernel(&patched, 24);
+        let messages = ctx.take_messages();
+        assert!(kernel.is_ok(), "{messages:?}");
+        let offered = extra.iter().all(|m| ctx.modes.contains(m));
+        for m in &messages {
+            assert!(
+                !offered && m.contains("DenormPreserve") && !m.contains("not valid"),
+                "{m}"
+            );
+        }
+        // The check can fail: a malformed capability is reported.
+        drop(ctx.kernel(&with_modes(&spirv, &[((DENORM_PRESERVE.0, 9999), 32)]), 24));
+        assert!(ctx.take_messages().iter().any(|m| m.contains("not valid")));
     }
 
     #[test]
