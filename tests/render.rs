@@ -793,3 +793,117 @@ fn instances_cost_about_100_bytes_each() {
         );
     }
 }
+
+/// A glTF scene's meshes are cached apart: one mesh's bake copied over
+/// another's is baked again, not used. A mesh of lines only places nothing.
+#[test]
+fn gltf_mesh_bakes_never_stand_in_for_each_other() {
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["transforms.gltf", "transforms.bin", "lines.gltf"] {
+        std::fs::copy(format!("{ROOT}/tests/data/meshes/{f}"), dir.path().join(f)).unwrap();
+    }
+    let beside = LoadOptions::default();
+    let path = dir.path().join("transforms.gltf");
+    let scene = Scene::load(&path, &beside, &mut |_| {}).unwrap();
+    assert_eq!(scene.assets.len(), 2);
+    let counts: Vec<u32> = scene
+        .assets
+        .iter()
+        .map(|a| a.asset.view().header.triangle_count)
+        .collect();
+    let files: Vec<PathBuf> = scene.assets.iter().map(|a| a.origin.path.clone()).collect();
+    drop(scene);
+    std::fs::copy(&files[0], &files[1]).unwrap();
+    let again = Scene::load(&path, &beside, &mut |_| {}).unwrap();
+    assert!(again.times.bake > 0.0, "the copied bake was used");
+    let now: Vec<u32> = again
+        .assets
+        .iter()
+        .map(|a| a.asset.view().header.triangle_count)
+        .collect();
+    assert_eq!(now, counts);
+    let lines = Scene::load(&dir.path().join("lines.gltf"), &beside, &mut |_| {}).unwrap();
+    assert!(lines.instances.is_empty() && lines.assets.is_empty());
+}
+
+/// A cache that cannot be written is an error before any bake.
+#[test]
+fn an_unwritable_cache_fails_before_the_bake() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("afile");
+    std::fs::write(&file, b"").unwrap();
+    let scene = dir.path().join("s.ron");
+    std::fs::write(
+        &scene,
+        format!(
+            r#"Scene(camera: (eye: (0, 0, 9), target: (0, 0, 0)),
+            meshes: {{ "k": (path: "{ROOT}/scenes/meshes/torus-knot.obj", n: 3, depth: 2) }},
+            instances: [(mesh: "k")])"#
+        ),
+    )
+    .unwrap();
+    let opts = LoadOptions {
+        cache_dir: Some(file.join("cache")),
+    };
+    let mut baked = false;
+    let err = match Scene::load(&scene, &opts, &mut |m| baked |= m.starts_with("baking")) {
+        Ok(_) => panic!("cached under a file"),
+        Err(e) => format!("{e:#}"),
+    };
+    assert!(
+        err.contains("cannot cache a bake") && err.contains("afile is a file"),
+        "{err}"
+    );
+    assert!(!baked, "baked before finding no place to keep it");
+}
+
+/// glTF lights and cameras get the checks a RON scene's get: a negative
+/// light or a field of view of pi or more is an error; a light on a node
+/// scaled to zero places nothing.
+#[test]
+fn gltf_lights_and_cameras_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        format!("{ROOT}/tests/data/meshes/transforms.bin"),
+        dir.path().join("transforms.bin"),
+    )
+    .unwrap();
+    let base: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{ROOT}/tests/data/meshes/transforms.gltf")).unwrap(),
+    )
+    .unwrap();
+    let with = |intensity: f64, yfov: f64, light_scale: f64| {
+        let mut g = base.clone();
+        g["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+        g["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": [
+            {"type": "point", "intensity": intensity}]}});
+        g["cameras"] = serde_json::json!([{"type": "perspective", "perspective": {"yfov": yfov, "znear": 0.1}}]);
+        let nodes = g["nodes"].as_array_mut().unwrap();
+        let n = nodes.len();
+        nodes.push(
+            serde_json::json!({"extensions": {"KHR_lights_punctual": {"light": 0}},
+            "translation": [0, 5, 5], "scale": [light_scale, light_scale, light_scale]}),
+        );
+        nodes.push(serde_json::json!({"camera": 0, "translation": [0, 0, 9]}));
+        g["scenes"][0]["nodes"]
+            .as_array_mut()
+            .unwrap()
+            .extend([n.into(), (n + 1).into()]);
+        let p = dir.path().join("l.gltf");
+        std::fs::write(&p, g.to_string()).unwrap();
+        Scene::load(&p, &opts(), &mut |_| {}).map_err(|e| format!("{e:#}"))
+    };
+    let ok = with(30.0, 0.8, 1.0).unwrap();
+    assert_eq!(ok.lights.len(), 1);
+    assert!((ok.camera.fov - 0.8f32.to_degrees()).abs() < 1e-4);
+    let e = with(-30.0, 0.8, 1.0).err().unwrap();
+    assert!(e.contains("light 0") && e.contains(">= 0"), "{e}");
+    let e = with(30.0, 4.0, 1.0).err().unwrap();
+    assert!(e.contains("camera 0: yfov 4"), "{e}");
+    // The hidden light is no light: the default one from above stands in.
+    let hidden = with(30.0, 0.8, 0.0).unwrap();
+    assert!(matches!(
+        hidden.lights[..],
+        [linespace::scene::Light::Directional { .. }]
+    ));
+}

@@ -56,8 +56,8 @@ enum Command {
         /// What answers the queries.
         #[arg(long, value_enum, default_value_t = AccelArg::Local)]
         accel: AccelArg,
-        /// Scene animation frame to answer at (scenes only).
-        #[arg(long, default_value_t = 0.0, value_parser = parse_frame)]
+        /// Scene animation frame to answer at (scenes only; may be negative).
+        #[arg(long, default_value_t = 0.0, value_parser = parse_frame, allow_negative_numbers = true)]
         frame: f64,
         #[command(flatten)]
         scene: SceneArgs,
@@ -506,7 +506,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
                 "resident_bytes": stats::mapped_resident(&sa.origin.path),
                 "bake_seconds": sa.origin.bake_seconds,
                 "open_seconds": sa.origin.open_seconds,
-                "instances": scene.instances.iter().filter(|i| scene.assets[i.asset as usize].name == sa.name).count(),
+                "instances": scene.instances.iter().filter(|i| i.asset as usize == k).count(),
             })
         })
         .collect();

@@ -134,6 +134,14 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     Ok((document, buffers))
 }
 
+/// Whether primitives of `mode` are triangles (not points or lines).
+pub fn holds_triangles(mode: Mode) -> bool {
+    matches!(
+        mode,
+        Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+    )
+}
+
 /// Mesh `index` of a read file on its own, in its own coordinates.
 pub fn mesh(
     path: &Path,
@@ -256,10 +264,7 @@ impl<'a> Flattener<'a> {
         world: &DMat4,
     ) -> Result<(), MeshError> {
         let mode = primitive.mode();
-        if !matches!(
-            mode,
-            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
-        ) {
+        if !holds_triangles(mode) {
             self.skipped += 1;
             return Ok(());
         }

@@ -55,21 +55,24 @@ pub fn peak_rss() -> Option<u64> {
     Some(line.split_whitespace().nth(1)?.parse::<u64>().ok()? * 1024)
 }
 
-/// Resident bytes of this process's mappings of `path` (Linux; `None` where
-/// unknown).
+/// Resident bytes of `path` in this process's mappings of it (Linux; `None`
+/// where unknown), at most the file's size: the kernel counts whole pages,
+/// and each mapping of one file apart.
 pub fn mapped_resident(path: &Path) -> Option<u64> {
     let path = std::fs::canonicalize(path).ok()?;
-    let want = path.to_str()?;
+    let size = std::fs::metadata(&path).ok()?.len();
+    // The path is the line's last field: a space comes before it.
+    let want = format!(" {}", path.to_str()?);
     let smaps = std::fs::read_to_string("/proc/self/smaps").ok()?;
     let mut total = 0;
     let mut inside = false;
     for line in smaps.lines() {
         let first = line.split_whitespace().next().unwrap_or("");
         if first.contains('-') && first.chars().all(|c| c.is_ascii_hexdigit() || c == '-') {
-            inside = line.ends_with(want);
+            inside = line.ends_with(&want);
         } else if inside && first == "Rss:" {
             total += line.split_whitespace().nth(1)?.parse::<u64>().ok()? * 1024;
         }
     }
-    Some(total)
+    Some(total.min(size))
 }

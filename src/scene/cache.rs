@@ -39,6 +39,15 @@ pub fn user_cache_dir() -> Option<PathBuf> {
         .map(|h| PathBuf::from(h).join(".cache").join("linespace"))
 }
 
+/// The source hash of part `k` of a source whose hash is `hash`: XXH3-128
+/// of `hash` followed by `k` as 8 little-endian bytes.
+pub fn part_hash(hash: [u8; 16], k: usize) -> [u8; 16] {
+    let mut bytes = [0u8; 24];
+    bytes[..16].copy_from_slice(&hash);
+    bytes[16..].copy_from_slice(&(k as u64).to_le_bytes());
+    xxhash_rust::xxh3::xxh3_128(&bytes).to_le_bytes()
+}
+
 /// Opens `path` (a `.lsb`) or the cached bake of the source mesh `path` with
 /// `params`, baking it first when no valid bake exists. `cache_dir` replaces
 /// both default places. `on_bake` hears progress messages while baking.
@@ -61,7 +70,8 @@ pub fn resolve(
 /// As [`resolve`], for part `part` of a source holding several meshes (a
 /// glTF mesh index), which `load` reads; cached as `STEM.meshK.nNdD.lsb`.
 /// A part comes with the source's content hash ([`bake::source_hash`]),
-/// which the caller computes once for all its parts.
+/// which the caller computes once for all its parts; its bake carries
+/// [`part_hash`], so one part's bake never stands in for another's.
 pub fn resolve_part(
     path: &Path,
     part: Option<(usize, [u8; 16])>,
@@ -91,7 +101,7 @@ pub fn resolve_part(
     bake::check_params(params)?;
     let t = Instant::now();
     let hash = match part {
-        Some((_, hash)) => hash,
+        Some((k, hash)) => part_hash(hash, k),
         None => bake::source_hash(path).with_context(|| format!("reading {}", path.display()))?,
     };
     let check_seconds = t.elapsed().as_secs_f64();
@@ -99,6 +109,10 @@ pub fn resolve_part(
     let candidates = candidates(path, part, params, cache_dir);
     for c in &candidates {
         let t = Instant::now();
+        // Only a regular file can hold a bake (opening a pipe would wait).
+        if !std::fs::metadata(c).is_ok_and(|m| m.is_file()) {
+            continue;
+        }
         if let Ok(asset) = Asset::open(c) {
             let h = asset.view().header;
             if h.source_hash == hash && h.n == params.n && h.depth == params.depth {
@@ -114,6 +128,31 @@ pub fn resolve_part(
             }
         }
     }
+    // The first place that can be written is found before the bake, so an
+    // unwritable cache fails before the work. A place holding something
+    // other than a regular file (a pipe, a device) is passed over.
+    let mut errors = Vec::new();
+    let mut place = None;
+    for c in &candidates {
+        if std::fs::metadata(c).is_ok_and(|m| !m.is_file()) {
+            errors.push(format!("{}: not a regular file", c.display()));
+            continue;
+        }
+        match crate::output::Pending::create(c) {
+            Ok(p) => {
+                place = Some((c, p));
+                break;
+            }
+            Err(e) => errors.push(format!("{}: {e}", c.display())),
+        }
+    }
+    let Some((c, pending)) = place else {
+        anyhow::bail!(
+            "cannot cache a bake of {} anywhere ({}); pass a writable --cache-dir",
+            path.display(),
+            errors.join("; ")
+        );
+    };
     let t = Instant::now();
     let mesh = load()?;
     let what = match part {
@@ -127,30 +166,20 @@ pub fn resolve_part(
     let (bytes, _) =
         bake::bake(&mesh, params, hash, on_bake).with_context(|| format!("baking {what}"))?;
     let bake_seconds = t.elapsed().as_secs_f64();
-    let mut errors = Vec::new();
-    for c in &candidates {
-        match crate::output::write(c, &bytes) {
-            Ok(()) => {
-                let t = Instant::now();
-                let asset = Asset::open(c)?;
-                return Ok((
-                    asset,
-                    Origin {
-                        path: c.clone(),
-                        bake_seconds,
-                        check_seconds,
-                        open_seconds: t.elapsed().as_secs_f64(),
-                    },
-                ));
-            }
-            Err(e) => errors.push(format!("{}: {e}", c.display())),
-        }
-    }
-    anyhow::bail!(
-        "baked {} but could not cache it anywhere ({}); pass a writable --cache-dir",
-        path.display(),
-        errors.join("; ")
-    )
+    pending
+        .commit(&bytes)
+        .with_context(|| format!("writing {}", c.display()))?;
+    let t = Instant::now();
+    let asset = Asset::open(c)?;
+    Ok((
+        asset,
+        Origin {
+            path: c.clone(),
+            bake_seconds,
+            check_seconds,
+            open_seconds: t.elapsed().as_secs_f64(),
+        },
+    ))
 }
 
 /// Where a bake of `source` with `params` may be cached, in the order tried.

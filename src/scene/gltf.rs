@@ -15,7 +15,7 @@ use anyhow::{Context, Result};
 use glam::{DAffine3, DQuat, DVec3, Vec3};
 
 use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Placed, Scene, SceneAsset};
-use crate::mesh::gltf::{mesh, read, walk_nodes};
+use crate::mesh::gltf::{holds_triangles, mesh, read, walk_nodes};
 use crate::mesh::MeshError;
 
 pub(super) fn load(
@@ -34,8 +34,18 @@ pub(super) fn load(
         line: None,
         message: m,
     };
+    // Meshes of points or lines only have nothing a ray can hit.
+    let solid = |m: &::gltf::Mesh| m.primitives().any(|p| holds_triangles(p.mode()));
+    if doc.scenes().next().is_none() {
+        // No scene: every mesh at identity, as when the file is a mesh.
+        placements.extend(
+            doc.meshes()
+                .filter(solid)
+                .map(|m| (m.index(), DAffine3::IDENTITY)),
+        );
+    }
     walk_nodes(path, &doc, &mut |node, world| {
-        if let Some(m) = node.mesh() {
+        if let Some(m) = node.mesh().filter(solid) {
             match node.extension_value("EXT_mesh_gpu_instancing") {
                 Some(ext) => {
                     for local in gpu_instances(&doc, ext, &data).map_err(&err)? {
@@ -45,13 +55,28 @@ pub(super) fn load(
                 None => placements.push((m.index(), DAffine3::from_mat4(*world))),
             }
         }
-        if let (None, Some(c)) = (&camera, node.camera()) {
+        // Like a mesh's, a singular node places no camera or light.
+        let placed = super::check_affine(&DAffine3::from_mat4(*world)).is_ok();
+        if let (None, Some(c), true) = (&camera, node.camera(), placed) {
             if let ::gltf::camera::Projection::Perspective(p) = c.projection() {
-                camera = Some((*world, p.yfov(), p.aspect_ratio()));
+                let fov = p.yfov();
+                if !(fov > 0.0 && fov < std::f32::consts::PI) {
+                    return Err(err(format!(
+                        "camera {}: yfov {fov} must be between 0 and pi radians",
+                        c.index()
+                    )));
+                }
+                camera = Some((*world, fov, p.aspect_ratio()));
             }
         }
-        if let Some(l) = node.light() {
+        if let (Some(l), true) = (node.light(), placed) {
             let power = Vec3::from(l.color()) * l.intensity();
+            if !(power.is_finite() && power.min_element() >= 0.0) {
+                return Err(err(format!(
+                    "light {}: colour × intensity {power} must be finite and >= 0",
+                    l.index()
+                )));
+            }
             match l.kind() {
                 ::gltf::khr_lights_punctual::Kind::Directional => lights.push(Light::Directional {
                     towards: world.transform_vector3(DVec3::Z).normalize().as_vec3(),
