@@ -1362,6 +1362,16 @@ mod tests {
         }
     }
 
+    /// [`context`] for tests of validation itself: `None` (skipped) where
+    /// validation is off.
+    fn validating_context() -> Option<Context> {
+        if !validating() {
+            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+            return None;
+        }
+        context()
+    }
+
     fn assert_quiet(ctx: &Context) {
         let messages = ctx.take_messages();
         assert!(
@@ -1572,11 +1582,9 @@ mod tests {
     /// shorter than the shader's block is a validation error.
     #[test]
     fn validation_messages_are_collected() {
-        if !validating() {
-            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+        let Some(ctx) = validating_context() else {
             return;
-        }
-        let Some(ctx) = context() else { return };
+        };
         let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
         drop(ctx.kernel(&spirv, 16));
         let messages = ctx.take_messages();
@@ -1647,11 +1655,9 @@ mod tests {
     /// the device lacks them, where one has them it says nothing.
     #[test]
     fn modules_with_extra_float_controls_are_valid_spirv() {
-        if !validating() {
-            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+        let Some(ctx) = validating_context() else {
             return;
-        }
-        let Some(ctx) = context() else { return };
+        };
         let spirv = spirv_words(include_bytes!("../../shaders/selftest.spv"));
         let extra = [
             (DENORM_PRESERVE, 32),
