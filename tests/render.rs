@@ -745,6 +745,9 @@ fn gltf_gpu_instancing_makes_instances() {
     std::fs::write(&path, json).unwrap();
     let scene = load(&path);
     assert_eq!(scene.assets.len(), 1);
+    // Flattened as a mesh, the file holds the tetrahedron three times.
+    let flat = linespace::mesh::load(&path).unwrap();
+    assert_eq!(flat.triangles.len(), 3 * 4);
     // Where each instance puts the source origin (its placement is f32).
     let off = glam::DVec3::from(scene.assets[0].asset.view().header.frame_offset);
     let at: Vec<glam::DVec3> = scene

@@ -512,7 +512,10 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         .collect();
     let asset_bytes: usize = scene.assets.iter().map(|a| a.asset.bytes().len()).sum();
     // Instance records, motions, placements and the top level, per instance.
-    let per_instance = world.instance_bytes() / scene.instances.len().max(1);
+    let per_instance = world
+        .instance_bytes()
+        .checked_div(scene.instances.len())
+        .unwrap_or(0);
     let (heap_now, heap_peak) = stats::heap();
     let stats = json!({
         "scene": path,

@@ -10,7 +10,7 @@ use std::path::Path;
 use ::gltf::accessor::{DataType, Dimensions};
 use ::gltf::mesh::{Mode, Semantic};
 use ::gltf::{buffer, Document, Gltf, Mesh, Node, Primitive};
-use glam::{DMat4, DVec3};
+use glam::{DAffine3, DMat4, DQuat, DVec3, Vec3};
 
 use super::{MeshError, TriMesh};
 
@@ -246,9 +246,17 @@ impl<'a> Flattener<'a> {
                 .try_for_each(|mesh| self.mesh(&mesh, &DMat4::IDENTITY));
         }
         let path = self.path;
-        walk_nodes(path, document, &mut |node, world| match node.mesh() {
-            Some(mesh) => self.mesh(&mesh, world),
-            None => Ok(()),
+        let buffers = self.buffers;
+        walk_nodes(path, document, &mut |node, world| {
+            let Some(mesh) = node.mesh() else {
+                return Ok(());
+            };
+            match gpu_instances(document, node, buffers).map_err(|e| self.err(e))? {
+                Some(locals) => locals
+                    .into_iter()
+                    .try_for_each(|l| self.mesh(&mesh, &(*world * DMat4::from(l)))),
+                None => self.mesh(&mesh, world),
+            }
         })
     }
 
@@ -363,4 +371,101 @@ fn short_stride(accessor: &::gltf::Accessor) -> bool {
             short(s.values().view(), accessor.size())
                 || short(s.indices().view(), s.indices().index_type().size())
         })
+}
+
+/// The local transforms of `node`'s `EXT_mesh_gpu_instancing` instances
+/// (rotations normalised), or `None` where it has none: scenes and
+/// flattened meshes place a node's mesh once per transform.
+pub fn gpu_instances(
+    doc: &Document,
+    node: &Node,
+    buffers: &[buffer::Data],
+) -> Result<Option<Vec<DAffine3>>, String> {
+    let Some(ext) = node.extension_value("EXT_mesh_gpu_instancing") else {
+        return Ok(None);
+    };
+    let data = |b: ::gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
+    let attrs = ext
+        .get("attributes")
+        .and_then(|a| a.as_object())
+        .ok_or("EXT_mesh_gpu_instancing without attributes")?;
+    let accessor = |name: &str| -> Result<Option<::gltf::Accessor>, String> {
+        let Some(i) = attrs.get(name) else {
+            return Ok(None);
+        };
+        let i = i
+            .as_u64()
+            .ok_or(format!("EXT_mesh_gpu_instancing {name} is not an index"))?;
+        doc.accessors()
+            .nth(i as usize)
+            .map(Some)
+            .ok_or(format!("EXT_mesh_gpu_instancing {name}: no accessor {i}"))
+    };
+    let vec3 = |name: &str| -> Result<Option<Vec<[f32; 3]>>, String> {
+        let Some(a) = accessor(name)? else {
+            return Ok(None);
+        };
+        check_float(&a, Dimensions::Vec3, name)?;
+        ::gltf::accessor::Iter::<[f32; 3]>::new(a, data)
+            .map(|it| Some(it.collect()))
+            .ok_or(format!("EXT_mesh_gpu_instancing {name}: data missing"))
+    };
+    let t = vec3("TRANSLATION")?;
+    let s = vec3("SCALE")?;
+    let r: Option<Vec<[f32; 4]>> = match accessor("ROTATION")? {
+        None => None,
+        Some(a) => {
+            check_float(&a, Dimensions::Vec4, "ROTATION")?;
+            Some(
+                ::gltf::accessor::Iter::<[f32; 4]>::new(a, data)
+                    .ok_or("EXT_mesh_gpu_instancing ROTATION: data missing")?
+                    .collect(),
+            )
+        }
+    };
+    let count = [
+        t.as_ref().map(Vec::len),
+        s.as_ref().map(Vec::len),
+        r.as_ref().map(Vec::len),
+    ]
+    .into_iter()
+    .flatten()
+    .max()
+    .unwrap_or(0);
+    let lens_ok = [
+        t.as_ref().map(Vec::len),
+        s.as_ref().map(Vec::len),
+        r.as_ref().map(Vec::len),
+    ]
+    .into_iter()
+    .flatten()
+    .all(|l| l == count);
+    if !lens_ok {
+        return Err("EXT_mesh_gpu_instancing attributes differ in count".into());
+    }
+    Ok(Some(
+        (0..count)
+            .map(|i| {
+                let tr = t
+                    .as_ref()
+                    .map_or(DVec3::ZERO, |v| Vec3::from(v[i]).as_dvec3());
+                let sc = s
+                    .as_ref()
+                    .map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
+                let ro = r.as_ref().map_or(DQuat::IDENTITY, |v| {
+                    DQuat::from_array(v[i].map(f64::from)).normalize()
+                });
+                DAffine3::from_scale_rotation_translation(sc, ro, tr)
+            })
+            .collect(),
+    ))
+}
+
+fn check_float(a: &::gltf::Accessor, dims: Dimensions, name: &str) -> Result<(), String> {
+    if a.data_type() != DataType::F32 || a.dimensions() != dims || a.sparse().is_some() {
+        return Err(format!(
+            "EXT_mesh_gpu_instancing {name}: only dense float data is supported"
+        ));
+    }
+    Ok(())
 }

@@ -12,10 +12,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use glam::{DAffine3, DQuat, DVec3, Vec3};
+use glam::{DAffine3, DVec3, Vec3};
 
 use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Placed, Scene, SceneAsset};
-use crate::mesh::gltf::{holds_triangles, mesh, read, walk_nodes};
+use crate::mesh::gltf::{gpu_instances, holds_triangles, mesh, read, walk_nodes};
 use crate::mesh::MeshError;
 
 pub(super) fn load(
@@ -25,7 +25,6 @@ pub(super) fn load(
 ) -> Result<Scene> {
     let t = Instant::now();
     let (doc, buffers) = read(path)?;
-    let data = |b: ::gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
     let mut placements: Vec<(usize, DAffine3)> = Vec::new();
     let mut camera = None;
     let mut lights = Vec::new();
@@ -46,9 +45,9 @@ pub(super) fn load(
     }
     walk_nodes(path, &doc, &mut |node, world| {
         if let Some(m) = node.mesh().filter(solid) {
-            match node.extension_value("EXT_mesh_gpu_instancing") {
-                Some(ext) => {
-                    for local in gpu_instances(&doc, ext, &data).map_err(&err)? {
+            match gpu_instances(&doc, node, &buffers).map_err(&err)? {
+                Some(locals) => {
+                    for local in locals {
                         placements.push((m.index(), DAffine3::from_mat4(*world) * local));
                     }
                 }
@@ -190,102 +189,6 @@ pub(super) fn load(
         placed,
         times,
     })
-}
-
-/// The local transforms of an `EXT_mesh_gpu_instancing` node.
-fn gpu_instances<'a>(
-    doc: &'a ::gltf::Document,
-    ext: &serde_json::Value,
-    data: &dyn Fn(::gltf::Buffer<'a>) -> Option<&'a [u8]>,
-) -> Result<Vec<DAffine3>, String> {
-    let attrs = ext
-        .get("attributes")
-        .and_then(|a| a.as_object())
-        .ok_or("EXT_mesh_gpu_instancing without attributes")?;
-    let accessor = |name: &str| -> Result<Option<::gltf::Accessor<'a>>, String> {
-        let Some(i) = attrs.get(name) else {
-            return Ok(None);
-        };
-        let i = i
-            .as_u64()
-            .ok_or(format!("EXT_mesh_gpu_instancing {name} is not an index"))?;
-        doc.accessors()
-            .nth(i as usize)
-            .map(Some)
-            .ok_or(format!("EXT_mesh_gpu_instancing {name}: no accessor {i}"))
-    };
-    let vec3 = |name: &str| -> Result<Option<Vec<[f32; 3]>>, String> {
-        let Some(a) = accessor(name)? else {
-            return Ok(None);
-        };
-        check_float(&a, ::gltf::accessor::Dimensions::Vec3, name)?;
-        ::gltf::accessor::Iter::<[f32; 3]>::new(a, data)
-            .map(|it| Some(it.collect()))
-            .ok_or(format!("EXT_mesh_gpu_instancing {name}: data missing"))
-    };
-    let t = vec3("TRANSLATION")?;
-    let s = vec3("SCALE")?;
-    let r: Option<Vec<[f32; 4]>> = match accessor("ROTATION")? {
-        None => None,
-        Some(a) => {
-            check_float(&a, ::gltf::accessor::Dimensions::Vec4, "ROTATION")?;
-            Some(
-                ::gltf::accessor::Iter::<[f32; 4]>::new(a, data)
-                    .ok_or("EXT_mesh_gpu_instancing ROTATION: data missing")?
-                    .collect(),
-            )
-        }
-    };
-    let count = [
-        t.as_ref().map(Vec::len),
-        s.as_ref().map(Vec::len),
-        r.as_ref().map(Vec::len),
-    ]
-    .into_iter()
-    .flatten()
-    .max()
-    .unwrap_or(0);
-    let lens_ok = [
-        t.as_ref().map(Vec::len),
-        s.as_ref().map(Vec::len),
-        r.as_ref().map(Vec::len),
-    ]
-    .into_iter()
-    .flatten()
-    .all(|l| l == count);
-    if !lens_ok {
-        return Err("EXT_mesh_gpu_instancing attributes differ in count".into());
-    }
-    Ok((0..count)
-        .map(|i| {
-            let tr = t
-                .as_ref()
-                .map_or(DVec3::ZERO, |v| Vec3::from(v[i]).as_dvec3());
-            let sc = s
-                .as_ref()
-                .map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
-            let ro = r.as_ref().map_or(DQuat::IDENTITY, |v| {
-                DQuat::from_array(v[i].map(f64::from)).normalize()
-            });
-            DAffine3::from_scale_rotation_translation(sc, ro, tr)
-        })
-        .collect())
-}
-
-fn check_float(
-    a: &::gltf::Accessor,
-    dims: ::gltf::accessor::Dimensions,
-    name: &str,
-) -> Result<(), String> {
-    if a.data_type() != ::gltf::accessor::DataType::F32
-        || a.dimensions() != dims
-        || a.sparse().is_some()
-    {
-        return Err(format!(
-            "EXT_mesh_gpu_instancing {name}: only dense float data is supported"
-        ));
-    }
-    Ok(())
 }
 
 /// A camera looking at the instances' bounds from the front, above.
