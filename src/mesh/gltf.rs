@@ -423,24 +423,16 @@ pub fn gpu_instances(
             )
         }
     };
-    let count = [
+    let lens: Vec<usize> = [
         t.as_ref().map(Vec::len),
         s.as_ref().map(Vec::len),
         r.as_ref().map(Vec::len),
     ]
     .into_iter()
     .flatten()
-    .max()
-    .unwrap_or(0);
-    let lens_ok = [
-        t.as_ref().map(Vec::len),
-        s.as_ref().map(Vec::len),
-        r.as_ref().map(Vec::len),
-    ]
-    .into_iter()
-    .flatten()
-    .all(|l| l == count);
-    if !lens_ok {
+    .collect();
+    let count = lens.iter().copied().max().unwrap_or(0);
+    if lens.iter().any(|&l| l != count) {
         return Err("EXT_mesh_gpu_instancing attributes differ in count".into());
     }
     Ok(Some(
