@@ -145,9 +145,6 @@ Prep prepare(vec3 origin, vec3 dir) {
 
 float to_internal_t(Prep p, float t) { return narrow(double(t) * pow2d(p.e)); }
 float to_user_t(Prep p, float t) { return narrow(double(t) * pow2d(-p.e)); }
-// A query's internal tmax: no hit beyond FLT_MAX in the caller's units
-// counts, since its t could not be reported (trace::setup).
-float internal_tmax(Prep p, float tmax) { return min(to_internal_t(p, tmax), to_internal_t(p, FLT_MAX)); }
 
 float vtx(TriList tl, uint prim, uint i, int k) { return tl.t[prim].v[3u * i + uint(k)]; }
 
@@ -654,7 +651,7 @@ void visit_closest(uint i, vec3 origin, vec3 dir, float tmin, float tmax,
     float t, u, v;
     uint prim;
     Early none = Early(0xffffffffu, INF, 0ul);
-    if (!walk(A, p, to_internal_t(p, lr.tmin), internal_tmax(p, lr.tmax), false, none, t, prim, u, v)) return;
+    if (!walk(A, p, to_internal_t(p, lr.tmin), to_internal_t(p, min(lr.tmax, FLT_MAX)), false, none, t, prim, u, v)) return;
     float tw = world_t(lr, to_user_t(p, t));
     if (!have || tw < bt || (tw == bt && i < binst)) {
         have = true;
@@ -769,7 +766,7 @@ bool visit_any(uint i, vec3 origin, vec3 dir, float tmin, float tmax) {
     }
     float t, u, v;
     uint prim;
-    return walk(A, p, to_internal_t(p, lr.tmin), internal_tmax(p, lr.tmax), true, early, t, prim, u, v);
+    return walk(A, p, to_internal_t(p, lr.tmin), to_internal_t(p, min(lr.tmax, FLT_MAX)), true, early, t, prim, u, v);
 }
 
 bool occluded(vec3 origin, vec3 dir, float tmin, float tmax) {

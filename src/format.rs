@@ -223,6 +223,13 @@ unsafe fn native<A, T>(s: &[A]) -> &[T] {
     unsafe { std::slice::from_raw_parts(s.as_ptr().cast::<T>(), s.len()) }
 }
 
+/// Whether `path` names a baked asset by its extension (`.lsb`, any case),
+/// as scenes and the tools tell assets from source meshes.
+pub fn is_lsb_path(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("lsb"))
+}
+
 impl Asset {
     /// Maps and validates a file. Opening reads the header, rkyv's structural
     /// check, and the index arrays (children, occupancy, leaf offsets and leaf
@@ -232,14 +239,18 @@ impl Asset {
             path: path.to_owned(),
             source,
         };
-        let file = File::open(path).map_err(io)?;
-        // A folder opens on Unix; mapping it would fail with ENODEV.
-        if file.metadata().map_err(io)?.is_dir() {
-            return Err(io(std::io::Error::new(
-                std::io::ErrorKind::IsADirectory,
-                "is a folder, not a file",
-            )));
+        // Checked before opening: a folder opens on Unix (mapping it fails
+        // with ENODEV), and opening a pipe waits for a writer.
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if !meta.is_file() {
+            let what = if meta.is_dir() {
+                "is a folder, not a file"
+            } else {
+                "is not a regular file"
+            };
+            return Err(io(std::io::Error::other(what)));
         }
+        let file = File::open(path).map_err(io)?;
         // SAFETY: the map is read-only. linespace itself never writes a file in
         // place (writes go to a temporary file that is renamed over the old one),
         // so the mapped inode does not change under us; a third party truncating

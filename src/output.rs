@@ -204,6 +204,17 @@ impl Pending {
     }
 }
 
+/// Fails where a [`Pending::create`] of `path` would, without keeping
+/// anything: for checking a destination written only later. A destination
+/// written in place (a pipe, a device) is not opened, since opening a pipe
+/// waits for its reader, and closing it would end that reader's input.
+pub fn probe(path: &Path) -> io::Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() && !m.is_dir() => Ok(()),
+        _ => Pending::create(path).map(drop),
+    }
+}
+
 /// Writes `bytes` to `path` whole or not at all (see [`Pending`]).
 pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
     Pending::create(path)?.commit(bytes)

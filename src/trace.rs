@@ -163,9 +163,9 @@ fn setup(ray: &Ray) -> Result<Setup, RayError> {
         tmin: pr.to_internal_t(ray.tmin),
         // No hit beyond f32::MAX in the caller's units counts: its `t`
         // could not be reported (with a tiny direction, a near hit's `t`
-        // is huge). Both scalings are by a power of two, so a hit within
-        // this bound converts back to a finite `t`.
-        tmax: pr.to_internal_t(ray.tmax).min(pr.to_internal_t(f32::MAX)),
+        // is huge). The scaling is by a power of two, exact and monotone,
+        // so a hit within the converted bound converts back to a finite `t`.
+        tmax: pr.to_internal_t(ray.tmax.min(f32::MAX)),
         pr,
     })
 }

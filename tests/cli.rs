@@ -811,21 +811,14 @@ fn rays_answer_before_the_input_ends() {
 #[cfg(unix)]
 #[test]
 fn an_interrupted_bake_leaves_no_temporary_file() {
-    let Some(data) = common::data_dir("the bunny, for a bake long enough to interrupt") else {
-        return;
-    };
+    // A generated sphere of 81,920 triangles: a bake long enough to interrupt.
+    let src = tempfile::tempdir().unwrap();
+    let mesh = src.path().join("sphere.obj");
+    std::fs::write(&mesh, generate::to_obj(&generate::icosphere(6))).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("bunny.lsb");
+    let out = dir.path().join("sphere.lsb");
     let mut child = Command::new(LSBAKE)
-        .args([
-            data.join("stanford-bunny.obj").to_str().unwrap(),
-            "-n",
-            "8",
-            "-d",
-            "3",
-            "-q",
-            "-o",
-        ])
+        .args([mesh.to_str().unwrap(), "-n", "8", "-d", "3", "-q", "-o"])
         .arg(&out)
         .spawn()
         .unwrap();

@@ -246,11 +246,7 @@ fn run_bake(a: BakeArgs) -> Result<String> {
             out.display()
         );
     }
-    if !out
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("lsb"))
-        && std::fs::metadata(&out).map_or(true, |m| m.is_file())
-    {
+    if !format::is_lsb_path(&out) && std::fs::metadata(&out).map_or(true, |m| m.is_file()) {
         eprintln!(
             "lsbake: warning: {} does not end in .lsb, and scenes open only .lsb paths as baked assets",
             out.display()

@@ -356,15 +356,23 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let t_init = Instant::now();
     let mode = mode(a.accel)?;
     // Destinations given on the command line that cannot be written fail
-    // before the scene's meshes are baked.
-    let prepare = |p: &Path| {
-        linespace::output::Pending::create(p).with_context(|| format!("writing {}", p.display()))
-    };
+    // before the scene's meshes are baked; the scene's own output once it
+    // is known. The frames' images are written later, so only probed (the
+    // first frame's folder is every frame's).
+    let probe =
+        |p: &Path| linespace::output::probe(p).with_context(|| format!("writing {}", p.display()));
     if let Some(o) = a.output.as_deref().filter(|_| !a.no_output) {
         render::image_kind_is_exr(o)?;
-        drop(prepare(o)?);
+        probe(o)?;
     }
-    let stats_file = a.stats_json.as_deref().map(prepare).transpose()?;
+    let stats_file = a
+        .stats_json
+        .as_deref()
+        .map(|p| {
+            linespace::output::Pending::create(p)
+                .with_context(|| format!("writing {}", p.display()))
+        })
+        .transpose()?;
     let mut scene = load_scene(path, &a.scene_args, a.quiet)?;
     if let Some(w) = a.width {
         scene.camera.width = w;
@@ -388,13 +396,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     render::check_frame_memory(w, h, cpu_reuse, exr, linespace::bake::available_memory())?;
     // Every frame's placements are checked before any is rendered, so that
     // a transform that fails at frame k leaves no frames before it behind.
-    for k in 1..frames {
-        linespace::render::world::place(&scene, k as f64)?;
-    }
-    // The first frame's destination (the scene's own output too) fails
-    // now, not after the frames.
-    if !a.no_output {
-        drop(prepare(&frame_path(&output, 0, frames))?);
+    linespace::render::world::check_frames(&scene, frames)?;
+    if !a.no_output && a.output.is_none() {
+        probe(&output)?;
     }
     let gp = global_params(&a.scene_args);
     let global = (mode == Mode::Global)

@@ -134,6 +134,35 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     Ok((document, buffers))
 }
 
+/// Calls `f` with each mesh the file places and its world matrix: the
+/// meshes of the default scene's (else scene 0's) nodes, once per
+/// `EXT_mesh_gpu_instancing` instance where a node has them; in a file
+/// without scenes, every mesh once at identity. Flattened meshes and scenes
+/// place meshes alike.
+pub fn walk_meshes(
+    path: &Path,
+    document: &Document,
+    buffers: &[buffer::Data],
+    f: &mut dyn FnMut(&Mesh, &DMat4) -> Result<(), MeshError>,
+) -> Result<(), MeshError> {
+    if document.scenes().next().is_none() {
+        return document
+            .meshes()
+            .try_for_each(|mesh| f(&mesh, &DMat4::IDENTITY));
+    }
+    walk_nodes(path, document, &mut |node, world| {
+        let Some(mesh) = node.mesh() else {
+            return Ok(());
+        };
+        match gpu_instances(document, node, buffers).map_err(|e| MeshError::parse(path, None, e))? {
+            Some(locals) => locals
+                .into_iter()
+                .try_for_each(|l| f(&mesh, &(*world * DMat4::from(l)))),
+            None => f(&mesh, world),
+        }
+    })
+}
+
 /// Whether primitives of `mode` are triangles (not points or lines).
 pub fn holds_triangles(mode: Mode) -> bool {
     matches!(
@@ -237,26 +266,11 @@ impl<'a> Flattener<'a> {
         MeshError::parse(self.path, None, message)
     }
 
-    /// The default scene (else scene 0) flattened; no scene: every mesh at
-    /// identity.
+    /// Every mesh the file places, flattened ([`walk_meshes`]).
     fn document(&mut self, document: &Document) -> Result<(), MeshError> {
-        if document.scenes().next().is_none() {
-            return document
-                .meshes()
-                .try_for_each(|mesh| self.mesh(&mesh, &DMat4::IDENTITY));
-        }
-        let path = self.path;
-        let buffers = self.buffers;
-        walk_nodes(path, document, &mut |node, world| {
-            let Some(mesh) = node.mesh() else {
-                return Ok(());
-            };
-            match gpu_instances(document, node, buffers).map_err(|e| self.err(e))? {
-                Some(locals) => locals
-                    .into_iter()
-                    .try_for_each(|l| self.mesh(&mesh, &(*world * DMat4::from(l)))),
-                None => self.mesh(&mesh, world),
-            }
+        let (path, buffers) = (self.path, self.buffers);
+        walk_meshes(path, document, buffers, &mut |mesh, world| {
+            self.mesh(mesh, world)
         })
     }
 
@@ -376,7 +390,7 @@ fn short_stride(accessor: &::gltf::Accessor) -> bool {
 /// The local transforms of `node`'s `EXT_mesh_gpu_instancing` instances
 /// (rotations normalised), or `None` where it has none: scenes and
 /// flattened meshes place a node's mesh once per transform.
-pub fn gpu_instances(
+fn gpu_instances(
     doc: &Document,
     node: &Node,
     buffers: &[buffer::Data],

@@ -73,14 +73,32 @@ pub fn place(scene: &Scene, frame: f64) -> Result<Vec<Placed>> {
     // Exactly sized (collecting a `Result` cannot know the length).
     let mut placed = Vec::with_capacity(scene.instances.len());
     for k in 0..scene.instances.len() {
-        placed.push(scene.placed_at(k, frame).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: instance {k} at frame {frame}: {e}",
-                scene.path.display()
-            )
-        })?);
+        placed.push(placed_at(scene, k, frame)?);
     }
     Ok(placed)
+}
+
+/// Instance `k` placed at `frame`; an error names the scene, instance and
+/// frame.
+fn placed_at(scene: &Scene, k: usize, frame: f64) -> Result<Placed> {
+    scene.placed_at(k, frame).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: instance {k} at frame {frame}: {e}",
+            scene.path.display()
+        )
+    })
+}
+
+/// Checks that every moving instance can be placed at frames `1..frames`
+/// (frame 0 is the scene's own placement), so that a render fails before
+/// its first frame rather than at the one that cannot be placed.
+pub fn check_frames(scene: &Scene, frames: u32) -> Result<()> {
+    for k in (0..scene.instances.len()).filter(|&k| scene.instances[k].motion.is_some()) {
+        for f in 1..frames {
+            placed_at(scene, k, f64::from(f))?;
+        }
+    }
+    Ok(())
 }
 
 /// The world box of each of `placed` (index = instance).

@@ -80,11 +80,7 @@ pub fn resolve_part(
     load: &mut dyn FnMut() -> Result<crate::mesh::TriMesh>,
     on_bake: &mut dyn FnMut(&str),
 ) -> Result<(Asset, Origin)> {
-    if part.is_none()
-        && path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("lsb"))
-    {
+    if part.is_none() && crate::format::is_lsb_path(path) {
         let t = Instant::now();
         let asset = Asset::open(path)?;
         return Ok((
@@ -109,10 +105,7 @@ pub fn resolve_part(
     let candidates = candidates(path, part, params, cache_dir);
     for c in &candidates {
         let t = Instant::now();
-        // Only a regular file can hold a bake (opening a pipe would wait).
-        if !std::fs::metadata(c).is_ok_and(|m| m.is_file()) {
-            continue;
-        }
+        // Anything but a valid regular file (a pipe too) is no bake.
         if let Ok(asset) = Asset::open(c) {
             let h = asset.view().header;
             if h.source_hash == hash && h.n == params.n && h.depth == params.depth {

@@ -354,10 +354,7 @@ impl SceneDesc {
             }
         }
         for (name, m) in &self.meshes {
-            let baked = m
-                .path
-                .extension()
-                .is_some_and(|e| e.eq_ignore_ascii_case("lsb"));
+            let baked = crate::format::is_lsb_path(&m.path);
             if baked && (m.n.is_some() || m.depth.is_some()) {
                 return Err(format!(
                     "meshes.{name}: n and depth are fixed in the baked file {}; remove them",

@@ -15,7 +15,7 @@ use anyhow::{Context, Result};
 use glam::{DAffine3, DVec3, Vec3};
 
 use super::{cache, Camera, Instance, Light, LoadOptions, LoadTimes, Placed, Scene, SceneAsset};
-use crate::mesh::gltf::{gpu_instances, holds_triangles, mesh, read, walk_nodes};
+use crate::mesh::gltf::{holds_triangles, mesh, read, walk_meshes, walk_nodes};
 use crate::mesh::MeshError;
 
 pub(super) fn load(
@@ -33,27 +33,15 @@ pub(super) fn load(
         line: None,
         message: m,
     };
-    // Meshes of points or lines only have nothing a ray can hit.
-    let solid = |m: &::gltf::Mesh| m.primitives().any(|p| holds_triangles(p.mode()));
-    if doc.scenes().next().is_none() {
-        // No scene: every mesh at identity, as when the file is a mesh.
-        placements.extend(
-            doc.meshes()
-                .filter(solid)
-                .map(|m| (m.index(), DAffine3::IDENTITY)),
-        );
-    }
-    walk_nodes(path, &doc, &mut |node, world| {
-        if let Some(m) = node.mesh().filter(solid) {
-            match gpu_instances(&doc, node, &buffers).map_err(&err)? {
-                Some(locals) => {
-                    for local in locals {
-                        placements.push((m.index(), DAffine3::from_mat4(*world) * local));
-                    }
-                }
-                None => placements.push((m.index(), DAffine3::from_mat4(*world))),
-            }
+    // Placed as a flattened mesh is (meshes of points or lines only have
+    // nothing a ray can hit).
+    walk_meshes(path, &doc, &buffers, &mut |m, world| {
+        if m.primitives().any(|p| holds_triangles(p.mode())) {
+            placements.push((m.index(), DAffine3::from_mat4(*world)));
         }
+        Ok(())
+    })?;
+    walk_nodes(path, &doc, &mut |node, world| {
         // Like a mesh's, a singular node places no camera or light.
         let placed = super::check_affine(&DAffine3::from_mat4(*world)).is_ok();
         if let (None, Some(c), true) = (&camera, node.camera(), placed) {
