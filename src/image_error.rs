@@ -646,6 +646,59 @@ mod tests {
         }
     }
 
+    /// Mean ꟻLIP of synthetic 8-bit sRGB images (a gradient, a disc, a
+    /// shadow-like darker block, isolated bright pixels; defined by integer
+    /// formulas so that any implementation can rebuild them) against the
+    /// values the reference implementation gives for the same images as
+    /// PNG files: NVIDIA's `flip-evaluator` 1.7 from PyPI, `evaluate(ref,
+    /// test, "LDR")` with its default 67.02 pixels per degree (the formulas
+    /// and the script are in `docs/measurements.md`). On the renders of
+    /// `scenes/grids/bunny-m3.ron` it agreed to 6e-7 as well.
+    #[test]
+    fn matches_the_reference_implementation() {
+        let (w, h) = (160usize, 120usize);
+        let img = |kind: u32| -> Vec<[f32; 3]> {
+            let mut out = Vec::with_capacity(w * h);
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    out.push(std::array::from_fn(|c| {
+                        let c = c as i64;
+                        let mut v = (40 + x * 150 / w as i64 + y * 50 / h as i64 + c * 10).min(255);
+                        if (x - 80).pow(2) + (y - 60).pow(2) < 900 {
+                            v = 200 - c * 40;
+                        }
+                        if kind >= 1 && (20..60).contains(&x) && (70..100).contains(&y) {
+                            v /= 3;
+                        }
+                        if kind >= 1 && (x * 31 + y * 17) % 97 == 0 {
+                            v = 255;
+                        }
+                        if kind == 2 && (x + y) % 5 == 0 {
+                            v = (v + 1).min(255);
+                        }
+                        if kind == 3 {
+                            v = 255 - v;
+                        }
+                        srgb_to_linear(v as f32 / 255.0)
+                    }));
+                }
+            }
+            out
+        };
+        for (r, t, want) in [
+            (0, 1, 0.09142551571130753),
+            (1, 2, 0.010134966112673283),
+            (0, 3, 0.7977313995361328),
+            (1, 0, 0.09142551571130753),
+        ] {
+            let got = flip(&img(r), &img(t), w, h, DEFAULT_PPD).mean;
+            assert!(
+                (got - want).abs() < 1e-5,
+                "images {r}, {t}: {got} against the reference's {want}"
+            );
+        }
+    }
+
     #[test]
     fn black_vs_white_uniform() {
         // Pure black vs pure white (uniform) is not 1: L* differs by 100, so
