@@ -145,6 +145,40 @@ fn gltf_and_glb_flatten_the_default_scene() {
 }
 
 #[test]
+fn gltf_node_rotations_are_normalised() {
+    // Node 0 of transforms.gltf turned a quarter about +z by a quaternion
+    // of length 2: its triangle (scaled by 2 in node 1) lands where the
+    // unit quaternion puts it; a zero quaternion is an error.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(fixture("transforms.bin"), dir.path().join("transforms.bin")).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(fixture("transforms.gltf")).unwrap()).unwrap();
+    let p = dir.path().join("m.gltf");
+    let h = std::f64::consts::SQRT_2;
+    let mut d = doc.clone();
+    d["nodes"][0]["rotation"] = serde_json::json!([0.0, 0.0, h, h]);
+    std::fs::write(&p, d.to_string()).unwrap();
+    let mesh = load_ok(&p);
+    let got: Vec<[f32; 3]> = mesh.triangles[0]
+        .iter()
+        .map(|&i| mesh.positions[i as usize])
+        .collect();
+    let want = [[10.0, 0.0, 0.0], [10.0, 2.0, 0.0], [8.0, 0.0, 0.0]];
+    for (g, w) in got.iter().zip(want) {
+        assert!(
+            (0..3).all(|k| (g[k] - w[k]).abs() < 1e-5),
+            "{got:?} against {want:?}"
+        );
+    }
+    d["nodes"][0]["rotation"] = serde_json::json!([0.0, 0.0, 0.0, 0.0]);
+    std::fs::write(&p, d.to_string()).unwrap();
+    assert_contains(
+        &error_text(&p),
+        &["m.gltf", "node 0: rotation", "is not a rotation"],
+    );
+}
+
+#[test]
 fn errors_name_file_and_line() {
     let obj = error_text(&fixture("bad_index.obj"));
     assert_contains(

@@ -210,8 +210,37 @@ pub fn walk_nodes(
                 "node hierarchy contains a cycle",
             ));
         }
-        let local = node.transform().matrix().map(|col| col.map(f64::from));
-        let world = *parent * DMat4::from_cols_array_2d(&local);
+        let local = match node.transform() {
+            ::gltf::scene::Transform::Matrix { matrix } => {
+                DMat4::from_cols_array_2d(&matrix.map(|col| col.map(f64::from)))
+            }
+            // glTF asks for unit quaternions, but files carry them only to
+            // their writer's precision, and a longer one would also scale:
+            // normalised, as EXT_mesh_gpu_instancing's are.
+            ::gltf::scene::Transform::Decomposed {
+                translation,
+                rotation,
+                scale,
+            } => {
+                let q = DQuat::from_array(rotation.map(f64::from));
+                if !(q.is_finite() && q.length() > 0.0) {
+                    return Err(MeshError::parse(
+                        path,
+                        None,
+                        format!(
+                            "node {}: rotation {rotation:?} is not a rotation",
+                            node.index()
+                        ),
+                    ));
+                }
+                DMat4::from_scale_rotation_translation(
+                    Vec3::from(scale).as_dvec3(),
+                    q.normalize(),
+                    Vec3::from(translation).as_dvec3(),
+                )
+            }
+        };
+        let world = *parent * local;
         f(node, &world)?;
         node.children()
             .try_for_each(|c| visit(path, &c, &world, depth + 1, limit, f))
