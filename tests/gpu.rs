@@ -36,8 +36,7 @@ fn load_sized(path: &Path, w: u32, h: u32) -> Scene {
 /// for GPUs whose machine lacks the layer), or `None` (with the reason
 /// printed) where this machine has no Vulkan; in CI that is a failure.
 fn device() -> Option<Device> {
-    let validation = std::env::var_os("LINESPACE_VK_VALIDATION").is_none_or(|v| v != "0");
-    match Device::new(&Options { validation }) {
+    match Device::new(&Options::from_env(true)) {
         Ok(c) => Some(c),
         Err(e @ (GpuError::NoLoader(_) | GpuError::NoDevice(_) | GpuError::NoValidationLayer)) => {
             assert!(

@@ -48,7 +48,10 @@ fn heap_per_instance_is_what_the_world_reports() {
             "{movers} movers: the heap grows by {per:.1} bytes per instance, the world reports {reported:.1}"
         );
         if movers == 0 {
-            assert!((64.0..=110.0).contains(&per), "{per} bytes per instance");
+            assert!(
+                common::PER_INSTANCE_BYTES.contains(&per),
+                "{per} bytes per instance"
+            );
         }
     }
 }

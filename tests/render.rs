@@ -781,7 +781,10 @@ fn instances_cost_about_100_bytes_each() {
     // The top level aside: frame 0 of a motion may round its boxes apart.
     let still_bytes = world.instance_bytes() - world.tlas.bytes();
     let per = world.instance_bytes() as f64 / 1000.0;
-    assert!((64.0..=110.0).contains(&per), "{per} bytes per instance");
+    assert!(
+        common::PER_INSTANCE_BYTES.contains(&per),
+        "{per} bytes per instance"
+    );
     // Where anything moves the world keeps its own placements, all of them;
     // each mover adds its motion.
     let motion = std::mem::size_of::<linespace::scene::Motion>();

@@ -180,9 +180,7 @@ fn gpu_device(backend: BackendArg, mode: Mode) -> Result<Option<Device>> {
         eprintln!("lsrender: --backend auto: the GPU traces --accel local only; using the CPU");
         return Ok(None);
     }
-    let opts = vk::Options {
-        validation: std::env::var_os("LINESPACE_VK_VALIDATION").is_some_and(|v| v == "1"),
-    };
+    let opts = vk::Options::from_env(false);
     // The device is inspected before the kernel is built (seconds on a CPU
     // driver), so `auto` declines a CPU driver at once.
     let device = vk::Context::new(&opts).and_then(|ctx| {

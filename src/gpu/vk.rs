@@ -25,6 +25,22 @@ pub struct Options {
     pub validation: bool,
 }
 
+impl Options {
+    /// Validation as `LINESPACE_VK_VALIDATION` asks: `1` on, `0` off,
+    /// anything else or unset `default` (off for users, on for the tests,
+    /// which a GPU machine without the layer turns off).
+    pub fn from_env(default: bool) -> Options {
+        let v = std::env::var_os("LINESPACE_VK_VALIDATION");
+        Options {
+            validation: match v.as_ref().and_then(|v| v.to_str()) {
+                Some("1") => true,
+                Some("0") => false,
+                _ => default,
+            },
+        }
+    }
+}
+
 /// Why a GPU operation failed.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -1337,7 +1353,7 @@ mod tests {
     /// Whether the tests validate: unless `LINESPACE_VK_VALIDATION=0`, as
     /// in `tests/gpu.rs` (for GPUs whose machine lacks the layer).
     fn validating() -> bool {
-        std::env::var_os("LINESPACE_VK_VALIDATION").is_none_or(|v| v != "0")
+        Options::from_env(true).validation
     }
 
     /// A context, validating as [`validating`] says, or `None` (test

@@ -274,6 +274,10 @@ pub fn shadow_modes() -> [Shadow; 3] {
     ]
 }
 
+/// Bytes a static instance may take (the world's report in `render.rs`,
+/// the heap counted in `heap.rs`): the target is about 100.
+pub const PER_INSTANCE_BYTES: std::ops::RangeInclusive<f64> = 64.0..=110.0;
+
 /// Writes a scene of `count` spheres on a 10 × 10 grid of layers, scaled 0.4,
 /// of which the first `movers` spin, and returns its path.
 pub fn sphere_grid(dir: &std::path::Path, count: usize, movers: usize) -> PathBuf {
