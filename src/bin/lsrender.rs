@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use linespace::bake::{human_bytes, Params};
 use linespace::format::Asset;
+use linespace::geom::RayError;
 use linespace::gpu::layout::RayRecord;
 use linespace::gpu::{vk, Device, GpuScene};
 use linespace::rays::{parse_ray, RayLine};
@@ -18,7 +19,7 @@ use linespace::render::world::{bake_global, Mode, World};
 use linespace::render::{self, Frame};
 use linespace::scene::{LoadOptions, Scene};
 use linespace::tlas::TlasKind;
-use linespace::trace::{Accel, Shadow, Tracer};
+use linespace::trace::{Accel, Ray, Shadow, Tracer};
 use serde_json::json;
 
 mod cli;
@@ -696,27 +697,19 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         if let Some(device) = gpu_device(args.backend, mode)? {
             return gpu_rays(device, &world, stdin, &mut out, any_hit, [0.0; 3], true);
         }
-        for_each_ray(stdin, [0.0; 3], |input| {
-            let (lineno, ray) = match input {
-                Input::Idle => return Ok(out.flush()?),
-                Input::Ray(lineno, ray) => (lineno, ray),
-            };
-            let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
-            if any_hit {
-                let hit = world
-                    .occluded(ray.origin, ray.dir, ray.tmin, ray.tmax, Shadow::Exact)
-                    .map_err(at)?;
-                write_any(&mut out, hit)?;
+        cpu_rays(stdin, &mut out, [0.0; 3], |ray| {
+            Ok(if any_hit {
+                Answer::Any(world.occluded(
+                    ray.origin,
+                    ray.dir,
+                    ray.tmin,
+                    ray.tmax,
+                    Shadow::Exact,
+                )?)
             } else {
-                let hit = world
-                    .closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)
-                    .map_err(at)?;
-                write_closest(
-                    &mut out,
-                    hit.map(|h| (h.t, Some(h.instance), h.prim, h.u, h.v)),
-                )?;
-            }
-            Ok(())
+                let hit = world.closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)?;
+                Answer::Closest(hit.map(|h| (h.t, Some(h.instance), h.prim, h.u, h.v)))
+            })
         })?;
     } else {
         let asset = Asset::open(target)?;
@@ -741,23 +734,45 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             AccelArg::Global => bail!("--accel global applies to scenes, not a single asset"),
         };
         let tracer = Tracer::new(view, accel);
-        for_each_ray(stdin, offset, |input| {
-            let (lineno, ray) = match input {
-                Input::Idle => return Ok(out.flush()?),
-                Input::Ray(lineno, ray) => (lineno, ray),
-            };
-            let at = |e| anyhow::anyhow!("stdin:{lineno}: {e}");
-            if any_hit {
-                write_any(&mut out, tracer.any_hit(&ray).map_err(at)?)?;
+        cpu_rays(stdin, &mut out, offset, |ray| {
+            Ok(if any_hit {
+                Answer::Any(tracer.any_hit(ray)?)
             } else {
-                let hit = tracer.closest_hit(&ray).map_err(at)?;
-                write_closest(&mut out, hit.map(|h| (h.t, None, h.prim, h.u, h.v)))?;
-            }
-            Ok(())
+                let hit = tracer.closest_hit(ray)?;
+                Answer::Closest(hit.map(|h| (h.t, None, h.prim, h.u, h.v)))
+            })
         })?;
     }
     out.flush()?;
     Ok(())
+}
+
+/// One query's answer: any hit, or the closest as [`write_closest`] takes it.
+enum Answer {
+    Any(bool),
+    Closest(Option<(f32, Option<u32>, u32, f32, f32)>),
+}
+
+/// Ray queries on the CPU, each answered as it is read (and the answers
+/// flushed whenever the input has nothing more ready), up to the first bad
+/// line, then that line's error. `offset` is subtracted from origins.
+fn cpu_rays<W: Write>(
+    stdin: impl BufRead,
+    out: &mut W,
+    offset: [f64; 3],
+    mut answer: impl FnMut(&Ray) -> Result<Answer, RayError>,
+) -> Result<()> {
+    for_each_ray(stdin, offset, |input| {
+        let (lineno, ray) = match input {
+            Input::Idle => return Ok(out.flush()?),
+            Input::Ray(lineno, ray) => (lineno, ray),
+        };
+        match answer(&ray).map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))? {
+            Answer::Any(hit) => write_any(out, hit)?,
+            Answer::Closest(hit) => write_closest(out, hit)?,
+        }
+        Ok(())
+    })
 }
 
 /// An any-hit answer line: `hit` or `miss`.
@@ -857,7 +872,7 @@ fn stdin_ready() -> bool {
 /// the input holds nothing more read ahead (the next read may wait, so the
 /// answers so far should reach the reader: `rays` can run as a coprocess).
 enum Input {
-    Ray(usize, linespace::trace::Ray),
+    Ray(usize, Ray),
     Idle,
 }
 
