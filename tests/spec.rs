@@ -1,8 +1,9 @@
-//! `format-spec/lsb-v1.md` run as written: its worked example (§9) must be
-//! what the writer makes, byte for byte, and its reference reader
+//! `format-spec/` run as written. `lsb-v1.md`: its worked example (§9)
+//! must be what the writer makes, byte for byte, and its reference reader
 //! (appendix B, Python) must read real files, agree with ours and make the
-//! spec's own claims true. The spec stays a description a reader can be
-//! built from, not a memory of one.
+//! spec's own claims true. `scene-ron.md`: its annotated example must be
+//! the bundled default scene, and its animation example must parse. The
+//! specs stay descriptions a reader can be built from, not memories of one.
 
 mod common;
 
@@ -208,4 +209,37 @@ for p in sys.argv[2:]:
         );
         assert_eq!(*line, want, "{}", path.display());
     }
+}
+
+const SCENE_SPEC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/format-spec/scene-ron.md");
+
+#[test]
+fn the_scene_examples_parse_as_the_spec_says() {
+    use linespace::scene::desc::SceneDesc;
+    let spec = std::fs::read_to_string(SCENE_SPEC).unwrap();
+    let parse = |text: &str| {
+        SceneDesc::parse(text, Path::new("example.ron")).unwrap_or_else(|e| panic!("{e}\n{text}"))
+    };
+    let annotated = between(&spec, "## 2. Annotated example", "```ron\n", "```");
+    let default =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron"))
+            .unwrap();
+    assert_eq!(
+        format!("{:?}", parse(annotated)),
+        format!("{:?}", parse(&default)),
+        "§2's example is not scenes/default.ron"
+    );
+    let animated = between(
+        &spec,
+        "An animated instance, for comparison",
+        "```ron\n",
+        "```",
+    );
+    let scene = format!(
+        "Scene(camera: (eye: (0, 0, 5), target: (0, 0, 0), fov: 40, width: 8, height: 8), \
+         meshes: {{\"knot\": (path: \"k.obj\"), \"sphere\": (path: \"s.obj\")}},\n{animated})"
+    );
+    let desc = parse(&scene);
+    assert_eq!(desc.instances.len(), 3);
+    assert_eq!(desc.frames, 10);
 }
