@@ -137,25 +137,50 @@ fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
     Asset::from_bytes(&bytes).unwrap()
 }
 
-fn open_time(a: &Asset) -> (f64, f64) {
+/// Open times in ms: the median and the largest of 21 with the file in the
+/// page cache, and, where the system can drop a file's pages (Unix), the
+/// median of 7 opens each after its pages were dropped (from the disk; a
+/// file on a RAM disk or a hypervisor's cache may still be fast).
+fn open_time(a: &Asset) -> (f64, f64, Option<f64>) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bench.lsb");
     linespace::output::write(&path, a.bytes()).unwrap();
-    let mut times: Vec<f64> = (0..21)
-        .map(|_| {
-            let t = Instant::now();
-            let a = Asset::open(&path).unwrap();
-            std::hint::black_box(&a);
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
+    let open = || {
+        let t = Instant::now();
+        let a = Asset::open(&path).unwrap();
+        std::hint::black_box(&a);
+        t.elapsed().as_secs_f64() * 1e3
+    };
+    let mut times: Vec<f64> = (0..21).map(|_| open()).collect();
     times.sort_by(f64::total_cmp);
-    (times[10] * 1e3, times[20] * 1e3)
+    #[cfg(unix)]
+    let cold = {
+        use std::os::fd::AsRawFd;
+        let f = std::fs::File::open(&path).unwrap();
+        f.sync_all().unwrap();
+        let mut cold: Vec<f64> = Vec::new();
+        for _ in 0..7 {
+            // SAFETY: a valid descriptor; advice changes no memory of ours.
+            let r = unsafe { libc::posix_fadvise(f.as_raw_fd(), 0, 0, libc::POSIX_FADV_DONTNEED) };
+            if r != 0 {
+                break;
+            }
+            cold.push(open());
+        }
+        cold.sort_by(f64::total_cmp);
+        (cold.len() == 7).then(|| cold[3])
+    };
+    #[cfg(not(unix))]
+    let cold = None;
+    (times[10], times[20], cold)
 }
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    println!("## Bake (seconds; 2 threads)\n");
+    println!(
+        "## Bake (seconds; {} threads)\n",
+        rayon::current_num_threads()
+    );
     println!("| mesh | triangles | n, d | load | tree | mask table | line spaces | serialise | bake total | file | inner nodes per level |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let t = Instant::now();
@@ -194,13 +219,14 @@ fn main() {
         }
     }
     println!("\n## Open (mmap + validation), milliseconds\n");
-    println!("| asset | file | median | max of 21 |");
-    println!("|---|---|---|---|");
+    println!("| asset | file | median | max of 21 | pages dropped first (median of 7) |");
+    println!("|---|---|---|---|---|");
     for (name, a) in &assets {
-        let (med, max) = open_time(a);
+        let (med, max, cold) = open_time(a);
         println!(
-            "| {name} | {} | {med:.3} | {max:.3} |",
-            human_bytes(a.bytes().len() as u64)
+            "| {name} | {} | {med:.3} | {max:.3} | {} |",
+            human_bytes(a.bytes().len() as u64),
+            cold.map_or("n/a".into(), |c| format!("{c:.3}"))
         );
     }
     println!("\n## Rays (Mrays/s; camera 640×480 closest hit, shadow rays any hit)\n");

@@ -5,7 +5,9 @@
 //! `cargo bench --features peers --bench peers` (needs Debian's
 //! `libembree-dev`), `-- --quick` for the bunny only on fewer rays,
 //! `-- --params sponza=6,3` to bake a scene at other n, d than its own,
-//! `-- --scene sponza` for the scenes named only.
+//! `-- --scene sponza` for the scenes named only, `-- --peers-high` to
+//! build the peers at their highest quality (Embree's high build quality,
+//! obvhs's `very_slow_build`) for every table but the first frame's.
 //! Every ratio compares numbers measured in this run on this machine.
 //!
 //! Triangles: the baked asset's triangles in its local frame, degenerate ones
@@ -318,8 +320,8 @@ impl Drop for EmbreeDevice {
     }
 }
 
-/// A committed Embree scene of one triangle geometry (default flags and
-/// build quality).
+/// A committed Embree scene of one triangle geometry (default flags; the
+/// default, medium, build quality or high).
 struct Embree {
     scene: sys::RTCScene,
     /// Embree's `primID` → source triangle index.
@@ -333,7 +335,7 @@ unsafe impl Sync for Embree {}
 unsafe impl Send for Embree {}
 
 impl Embree {
-    fn build(dev: &EmbreeDevice, input: &PeerInput) -> Embree {
+    fn build(dev: &EmbreeDevice, input: &PeerInput, quality: Quality) -> Embree {
         let before = EMBREE_BYTES.load(Ordering::Relaxed);
         // SAFETY: the buffers are allocated by Embree with the counts written
         // here (vertex stride 16, so the last vertex may be read as 16 bytes),
@@ -365,6 +367,9 @@ impl Embree {
             sys::rtcCommitGeometry(geom);
             sys::rtcAttachGeometry(scene, geom);
             sys::rtcReleaseGeometry(geom);
+            if quality == Quality::High {
+                sys::rtcSetSceneBuildQuality(scene, embree::BuildQuality::HIGH);
+            }
             sys::rtcCommitScene(scene);
             let err = sys::rtcGetDeviceError(dev.0);
             assert!(err == embree::Error::NONE, "Embree error {err:?}");
@@ -422,10 +427,20 @@ impl Drop for Embree {
     }
 }
 
+/// Which of the peers' builds the tables time.
+#[derive(Clone, Copy, PartialEq)]
+enum Quality {
+    /// Embree's default, obvhs's `medium_build`: what a first frame pays.
+    Medium,
+    /// Embree's high quality, obvhs's `very_slow_build`: their fastest rays.
+    High,
+}
+
 // ---------------------------------------------------------------- obvhs
 
-/// A CWBVH (`BvhBuildParams::medium_build`, parallel build) with its
-/// triangles stored in leaf order.
+/// A CWBVH (`BvhBuildParams::medium_build`, or `very_slow_build` for
+/// [`Quality::High`]; parallel build) with its triangles stored in leaf
+/// order.
 struct Obvhs {
     bvh: CwBvh,
     tris: Vec<Triangle>,
@@ -438,7 +453,7 @@ fn v3a(v: Vec3) -> Vec3A {
 }
 
 impl Obvhs {
-    fn build(input: &PeerInput) -> Obvhs {
+    fn build(input: &PeerInput, quality: Quality) -> Obvhs {
         let tris: Vec<Triangle> = input
             .soup
             .iter()
@@ -450,7 +465,10 @@ impl Obvhs {
             .collect();
         let bvh = build_cwbvh_from_tris(
             &tris,
-            BvhBuildParams::medium_build(),
+            match quality {
+                Quality::Medium => BvhBuildParams::medium_build(),
+                Quality::High => BvhBuildParams::very_slow_build(),
+            },
             &mut Duration::default(),
         );
         let ordered = bvh
@@ -637,14 +655,14 @@ fn first_frame_child(system: &str, path: &Path) {
             let (f, input) = PeerInput::read(path);
             start = Instant::now();
             let dev = EmbreeDevice::new();
-            let e = Embree::build(&dev, &input);
+            let e = Embree::build(&dev, &input, Quality::Medium);
             ready = start.elapsed();
             counts = frame(&f, |r| e.closest(r).map(|h| h.1), |r| e.any(r));
         }
         "obvhs" => {
             let (f, input) = PeerInput::read(path);
             start = Instant::now();
-            let o = Obvhs::build(&input);
+            let o = Obvhs::build(&input, Quality::Medium);
             ready = start.elapsed();
             counts = frame(&f, |r| o.closest(r).map(|h| h.1), |r| o.any(r));
         }
@@ -684,8 +702,9 @@ fn first_frame(system: &str, path: &Path) -> (f64, f64, usize, usize) {
     )
 }
 
-/// Medians over `reps` interleaved rounds of the three children.
-fn first_frames(lsb: &Path, raw: &Path, reps: usize) -> [(f64, f64, usize, usize); 3] {
+/// Medians over `reps` interleaved rounds of the three children: ready
+/// (open or build), frame (each run's total less its ready) and total.
+fn first_frames(lsb: &Path, raw: &Path, reps: usize) -> [(f64, f64, f64, usize, usize); 3] {
     let runs: Vec<_> = (0..reps)
         .map(|_| {
             [
@@ -698,6 +717,7 @@ fn first_frames(lsb: &Path, raw: &Path, reps: usize) -> [(f64, f64, usize, usize
     std::array::from_fn(|k| {
         (
             median(runs.iter().map(|r| r[k].0).collect()),
+            median(runs.iter().map(|r| r[k].1 - r[k].0).collect()),
             median(runs.iter().map(|r| r[k].1).collect()),
             runs[0][k].2,
             runs[0][k].3,
@@ -715,7 +735,7 @@ struct SceneResults {
     first: String,
 }
 
-fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
+fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -> SceneResults {
     let (w, h, reps) = if quick { (320, 240, 1) } else { (640, 480, 5) };
     let m = mesh::load(&data(file)).unwrap();
     let (bake_s, (bytes, report)) =
@@ -742,8 +762,8 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
     assert_eq!(kept, report.kept_triangles);
 
     let dev = EmbreeDevice::new();
-    let (embree_s, embree) = timed(reps, || Embree::build(&dev, &input));
-    let (obvhs_s, obvhs) = timed(reps, || Obvhs::build(&input));
+    let (embree_s, embree) = timed(reps, || Embree::build(&dev, &input, quality));
+    let (obvhs_s, obvhs) = timed(reps, || Obvhs::build(&input, quality));
     let per_tri = |b: f64| b / kept as f64;
     let build = format!(
         "| {name} | {} | {}, {} | {bake_s:.3} | {:.1} ({}) | {open_ms:.3} | {embree_s:.3} | {:.1} | {obvhs_s:.3} | {:.1} |",
@@ -902,20 +922,20 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool) -> SceneResults {
     let first = format!(
         "| {name} | {:.1} + {:.1} = **{:.1}** | {:.1} + {:.1} = {:.1} | {:.1} + {:.1} = {:.1} | {} / {} / {} | {} / {} / {} |",
         o.0,
-        o.1 - o.0,
         o.1,
+        o.2,
         e.0,
-        e.1 - e.0,
         e.1,
+        e.2,
         b.0,
-        b.1 - b.0,
         b.1,
-        th(o.2),
-        th(e.2),
-        th(b.2),
+        b.2,
         th(o.3),
         th(e.3),
-        th(b.3)
+        th(b.3),
+        th(o.4),
+        th(e.4),
+        th(b.4)
     );
     SceneResults {
         build,
@@ -933,6 +953,13 @@ fn main() {
         return;
     }
     let quick = args.iter().any(|a| a == "--quick");
+    // `--peers-high`: the peers' slowest, best builds for the build, ray and
+    // shadow tables (time to first frame keeps their default builds).
+    let quality = if args.iter().any(|a| a == "--peers-high") {
+        Quality::High
+    } else {
+        Quality::Medium
+    };
     // Each mesh is baked at the n, d that traced these rays fastest in total among
     // those tried (README); `--params SCENE=N,D` bakes it at n N, depth D
     // instead, e.g. the thesis's 6, 3.
@@ -973,7 +1000,7 @@ fn main() {
         .filter(|(name, ..)| only.is_empty() || only.contains(name))
         .map(|&(name, file, default)| {
             eprintln!("peers: {name}");
-            run_scene(name, file, params(name, default), quick)
+            run_scene(name, file, params(name, default), quick, quality)
         })
         .collect();
     let threads = rayon::current_num_threads();
@@ -982,7 +1009,11 @@ fn main() {
     };
     table(
         &format!(
-            "Build ({threads} threads for every build; our walks: {})",
+            "Build ({threads} threads for our bake and obvhs's build; peers' builds: {}; our walks: {})",
+            match quality {
+                Quality::Medium => "Embree's default (medium) quality, obvhs medium_build",
+                Quality::High => "Embree high quality, obvhs very_slow_build",
+            },
             linespace::trace::walk_isa()
         ),
         &[
@@ -1034,7 +1065,7 @@ fn main() {
         &rows(|r| &r.agree),
     );
     table(
-        &format!("Time to first frame from a fresh process (ms: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays, {threads} threads)"),
+        &format!("Time to first frame from a fresh process (ms, medians: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays = total, {threads} threads; the peers' default builds)"),
         &["scene", "ours (open + frame)", "Embree (device + build + frame)", "obvhs (build + frame)", "hits ours / Embree / obvhs", "shadowed ours / Embree / obvhs"],
         &rows(|r| std::slice::from_ref(&r.first)),
     );

@@ -327,9 +327,13 @@ impl Asset {
                 bytes.len() as u64 - end
             )));
         }
-        // Validation reads the index arrays: map their pages in one call each
-        // rather than a fault per 64 KiB (a hint; failure is harmless, and
-        // the line spaces and triangles stay unread).
+        // Validation reads the index arrays: read them ahead in large requests
+        // (the map's random-access advice would otherwise read a file that is
+        // not in the page cache a page at a time: bunny, dragon and Sponza
+        // opened in 41-48, 135-324 and 53-694 ms cold, 4-7, 9-15 and 5-14 ms
+        // with this), then map their pages in one call each rather than a
+        // fault per 64 KiB (hints; failure is harmless, and the line spaces
+        // and triangles stay unread).
         #[cfg(target_os = "linux")]
         if let Backing::Mapped(map) = &backing {
             let s = &header.sections;
@@ -337,6 +341,7 @@ impl Asset {
                 let start = s[first].offset.min(end) as usize;
                 let stop = (s[last].offset.saturating_add(s[last].len)).min(end) as usize;
                 if stop > start {
+                    let _ = map.advise_range(memmap2::Advice::WillNeed, start, stop - start);
                     let _ = map.advise_range(memmap2::Advice::PopulateRead, start, stop - start);
                 }
             }
