@@ -85,7 +85,8 @@ fn rates<const N: usize>(rays: &[Ray], queries: [Query; N], threads: bool) -> [R
 
 /// Mrays/s of the same number of closest-hit queries drawn three ways from
 /// `rays`: in order (a camera's coherent stream), shuffled, and cycling
-/// through 256 of them, whose data stay in the caches. The gap between the
+/// through 256 of them spread over the stream, whose data stay in the
+/// caches. The gap between the
 /// first and the last is time spent waiting on data that a small working
 /// set keeps close. One thread; best of five interleaved passes.
 fn cache_rates(t: &Tracer, rays: &[Ray]) -> [f64; 3] {
@@ -98,7 +99,10 @@ fn cache_rates(t: &Tracer, rays: &[Ray]) -> [f64; 3] {
             .wrapping_add(1_442_695_040_888_963_407);
         shuffled.swap(i, (s >> 33) as usize % (i + 1));
     }
-    let cycle: Vec<Ray> = (0..n).map(|i| rays[n / 3 + i % 256]).collect();
+    // 256 rays spread evenly over the stream, so that the cycle's rays do
+    // the stream's work on average (a run of consecutive ones is a strip
+    // of the image, whose rays may do more or less).
+    let cycle: Vec<Ray> = (0..n).map(|i| rays[(i % 256) * n / 256]).collect();
     let sets = [rays, &shuffled[..], &cycle[..]];
     let mut best = [Duration::MAX; 3];
     for round in 0..6 {
