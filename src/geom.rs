@@ -510,7 +510,7 @@ mod tests {
         #[cfg(not(target_arch = "x86_64"))]
         let eight = false;
         if !eight {
-            eprintln!("no AVX2 here: eight-lane tests skipped");
+            crate::test_skipped("eight-lane tests: no AVX2 here");
         }
         let (mut hits, mut on_edge, mut lanes_aimed) = (0, 0, [0; N]);
         for i in 0..40_000 {

@@ -602,7 +602,7 @@ mod tests {
     #[test]
     fn eight_lanes_load_and_transpose() {
         if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2 here: skipped");
+            crate::test_skipped("eight-lane tests: no AVX2 here");
             return;
         }
         let a: [f32; 32] = std::array::from_fn(|i| i as f32);

@@ -29,3 +29,11 @@ pub mod tlas;
 pub mod trace;
 pub mod tune;
 pub mod verify;
+
+/// Says that a unit test skipped something, on standard error itself: a
+/// passing test's `eprintln!` is captured and never shown.
+#[cfg(test)]
+fn test_skipped(what: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {what}");
+}

@@ -133,7 +133,7 @@ fn bake_info_verify_and_rays() {
         args.extend_from_slice(extra);
         let o = run(LSRENDER, &args, &rays);
         if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-            eprintln!("skipped the Vulkan backend: {}", text(&o.stderr));
+            common::skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
             break;
         }
         assert!(o.status.success(), "{}", text(&o.stderr));
@@ -441,7 +441,7 @@ fn scene_rays_agree_across_accels() {
         let o = run(LSRENDER, &args, &rays);
         let err = text(&o.stderr);
         if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-            eprintln!("skipped the Vulkan backend: {err}");
+            common::skipped(&format!("the Vulkan backend: {err}"));
             return None;
         }
         assert!(err.contains("stdin:801: ray direction is zero"), "{err}");
@@ -542,7 +542,7 @@ fn vulkan_stats_report_the_device_and_its_memory() {
         "",
     );
     if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-        eprintln!("skipped the Vulkan backend: {}", text(&o.stderr));
+        common::skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
         return;
     }
     assert!(o.status.success(), "{}", text(&o.stderr));

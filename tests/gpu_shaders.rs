@@ -5,6 +5,8 @@
 //! patch) gives the committed bytes.
 //! `LINESPACE_BLESS=1` rewrites all of it instead (`tools/build-shaders.sh`).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -140,7 +142,7 @@ fn spirv_is_built_from_the_sources() {
                 std::env::var("CI").as_deref() != Ok("true"),
                 "glslc is missing (Debian: glslc); CI must rebuild the committed SPIR-V"
             );
-            eprintln!("skipped: glslc not found, the committed SPIR-V was not rebuilt");
+            common::skipped("rebuilding the committed SPIR-V: glslc not found");
         }
         Some(v) if v != recorded_version => {
             eprintln!(

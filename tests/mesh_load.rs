@@ -7,28 +7,12 @@ use std::time::Instant;
 
 use linespace::mesh::{generate, load, MeshError, TriMesh};
 
+mod common;
+
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/meshes")
         .join(name)
-}
-
-/// The shared real-mesh folder, or `None` (with a note) where it is absent.
-/// In CI (`CI=true`) a missing folder is a failure, so the checks cannot
-/// silently stop running.
-fn shared_data() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    if std::env::var("CI").as_deref() == Ok("true") {
-        panic!(
-            "real-mesh folder {} is missing (required when CI=true)",
-            dir.display()
-        );
-    }
-    eprintln!("skipped: real-mesh folder {} not found", dir.display());
-    None
 }
 
 fn load_ok(path: &Path) -> TriMesh {
@@ -368,9 +352,14 @@ fn to_obj_round_trips_exactly() {
     }
 }
 
-fn check_count(dir: &Path, name: &str, triangles: usize) {
+/// Loads `name` from `../shared/data` (skipped where it is missing, see
+/// [`common::data_file`]) and checks its triangle count.
+fn check_count(name: &str, triangles: usize) {
+    let Some(path) = common::data_file(name) else {
+        return;
+    };
     let start = Instant::now();
-    let mesh = load_ok(&dir.join(name));
+    let mesh = load_ok(&path);
     let elapsed = start.elapsed();
     println!(
         "{name}: {} triangles, {} vertices in {:.1} ms",
@@ -388,7 +377,6 @@ fn check_count(dir: &Path, name: &str, triangles: usize) {
 
 #[test]
 fn real_meshes_have_the_documented_triangle_counts() {
-    let Some(dir) = shared_data() else { return };
     for (name, triangles) in [
         ("stanford-bunny.obj", 69_451),
         ("teapot.obj", 6_320),
@@ -400,7 +388,7 @@ fn real_meshes_have_the_documented_triangle_counts() {
         // Instanced count: the truck's two meshes appear in three nodes.
         ("CesiumMilkTruck.glb", 3_624),
     ] {
-        check_count(&dir, name, triangles);
+        check_count(name, triangles);
     }
 }
 
@@ -409,8 +397,7 @@ fn real_meshes_have_the_documented_triangle_counts() {
 #[test]
 #[cfg_attr(debug_assertions, ignore = "slow unoptimised; runs with --release")]
 fn full_dragon() {
-    let Some(dir) = shared_data() else { return };
-    check_count(&dir, "dragon_vrip.ply.gz", 871_414);
+    check_count("dragon_vrip.ply.gz", 871_414);
 }
 
 /// Prefixes and single-byte corruptions of every fixture (about 120 of each,

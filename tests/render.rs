@@ -687,10 +687,10 @@ fn approximate_shadows_only_add_blockers() {
 /// A glTF file as a scene: one asset per glTF mesh, one instance per node.
 #[test]
 fn gltf_scene_instances_its_nodes() {
-    let Some(data) = common::data_dir("glTF scene (CesiumMilkTruck.glb)") else {
+    let Some(truck) = common::data_file("CesiumMilkTruck.glb") else {
         return;
     };
-    let scene = load_sized(&data.join("CesiumMilkTruck.glb"), 96, 72);
+    let scene = load_sized(&truck, 96, 72);
     assert_eq!(scene.assets.len(), 2, "truck body and wheels");
     assert_eq!(scene.instances.len(), 3, "one body, two wheel instances");
     let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);

@@ -78,9 +78,6 @@ fn grid_scenes_match_their_generator() {
 /// shared data is present.
 #[test]
 fn committed_scenes_parse() {
-    // Missing, the shared meshes' paths are not checked: a failure under CI,
-    // a note elsewhere.
-    let shared = common::data_dir("the committed scenes' shared meshes");
     for dir in ["scenes", "scenes/grids"] {
         let dir = Path::new(ROOT).join(dir);
         for name in ron_files(&dir) {
@@ -102,7 +99,18 @@ fn committed_scenes_parse() {
                 if name == "default.ron" && mesh == "unused" {
                     continue; // deliberately missing
                 }
-                if !needs_shared || shared.is_some() {
+                // A shared mesh missing here: a failure under CI, a note
+                // elsewhere (`common::data_file`).
+                if needs_shared {
+                    let file = p.file_name().unwrap().to_str().unwrap();
+                    if let Some(found) = common::data_file(file) {
+                        assert_eq!(
+                            found.canonicalize().unwrap(),
+                            p.canonicalize().unwrap(),
+                            "{name}: mesh {mesh:?}"
+                        );
+                    }
+                } else {
                     assert!(
                         p.is_file(),
                         "{name}: mesh {mesh:?} at {} is missing",

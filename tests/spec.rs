@@ -113,7 +113,7 @@ fn python() -> Option<&'static str> {
         std::env::var("CI").as_deref() != Ok("true"),
         "CI needs python3 to run the spec's reference reader"
     );
-    eprintln!("skipped: no python3 to run the spec's reference reader");
+    common::skipped("the spec's reference reader: no python3 here");
     None
 }
 

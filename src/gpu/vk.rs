@@ -1371,7 +1371,7 @@ mod tests {
                     std::env::var("CI").as_deref() != Ok("true"),
                     "Vulkan is required on CI: {e}"
                 );
-                println!("skipped: {e}");
+                crate::test_skipped(&e.to_string());
                 None
             }
             Err(e) => panic!("creating the GPU context: {e}"),
@@ -1382,7 +1382,7 @@ mod tests {
     /// validation is off.
     fn validating_context() -> Option<Context> {
         if !validating() {
-            println!("skipped: LINESPACE_VK_VALIDATION=0 turns validation off");
+            crate::test_skipped("validation tests: LINESPACE_VK_VALIDATION=0 turns validation off");
             return None;
         }
         context()

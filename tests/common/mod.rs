@@ -10,27 +10,52 @@ use linespace::format::Asset;
 use linespace::mesh::{self, TriMesh};
 use linespace::trace::{Hit, Ray, Shadow};
 
-/// `../shared/data` beside the checkout. Missing: a failure under CI, a plain
+/// Says that a test skipped something, on the test process's standard
+/// error itself: `eprintln!` from a passing test is captured and never
+/// shown, so a skip would look like a pass.
+pub fn skipped(what: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {what}");
+}
+
+/// Whether a missing requirement may be skipped: not under CI, where it is
+/// a failure naming `what`.
+pub fn may_skip(what: &str) -> bool {
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "CI must have {what}"
+    );
+    skipped(&format!("{what}: not found here"));
+    true
+}
+
+/// `../shared/data` beside the checkout. Missing: a failure under CI, a
 /// note (and `None`) elsewhere.
 pub fn data_dir(what: &str) -> Option<PathBuf> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
     if dir.is_dir() {
         return Some(dir);
     }
-    if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!(
-            "{} is missing; CI must have the real meshes ({what})",
-            dir.display()
-        );
+    may_skip(&format!("{} ({what})", dir.display()));
+    None
+}
+
+/// The file `name` in `../shared/data`. Missing (the folder, or just the
+/// file: `tools/fetch-dragon.sh` fetches only the dragon): a failure under
+/// CI, a note (and `None`) elsewhere.
+pub fn data_file(name: &str) -> Option<PathBuf> {
+    let path = data_dir(name)?.join(name);
+    if path.is_file() {
+        return Some(path);
     }
-    eprintln!("SKIPPED {what}: {} not found", dir.display());
+    may_skip(&path.display().to_string());
     None
 }
 
 /// Loads a real mesh from the data folder.
 pub fn real_mesh(name: &str) -> Option<TriMesh> {
-    let dir = data_dir(name)?;
-    Some(mesh::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}")))
+    let path = data_file(name)?;
+    Some(mesh::load(&path).unwrap_or_else(|e| panic!("{e}")))
 }
 
 pub fn bake_bytes(m: &TriMesh, n: u32, depth: u32) -> Vec<u8> {
@@ -254,11 +279,13 @@ pub fn scene_files() -> Vec<PathBuf> {
     v
 }
 
-/// Whether the scene file `path` can be loaded here: it reads no real meshes
-/// from `../shared/data`, or that folder exists (missing: see [`data_dir`]).
+/// Whether the scene file `path` can be loaded here: every real mesh it
+/// reads from `../shared/data` is there (missing: see [`data_file`]).
 pub fn scene_available(path: &std::path::Path) -> bool {
     let text = std::fs::read_to_string(path).unwrap();
-    !text.contains("shared/data/") || data_dir(&format!("scene {}", path.display())).is_some()
+    text.split("shared/data/")
+        .skip(1)
+        .all(|rest| data_file(rest.split('"').next().unwrap()).is_some())
 }
 
 /// One shadow mode of each kind: exact, stopped at a filled shaft, stopped
