@@ -850,3 +850,77 @@ fn an_interrupted_bake_leaves_no_temporary_file() {
     assert_eq!(code, Some(130));
     assert!(listing().is_empty(), "{:?}", listing());
 }
+
+/// A reader that goes away (`| head -1`) ends the tools quietly: no panic,
+/// no error, status 0; and the wrong kind of file is named as such.
+#[test]
+fn closed_pipes_and_wrong_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = format!("{}/scenes/default.ron", env!("CARGO_MANIFEST_DIR"));
+    let image = dir.path().join("x.png");
+    let cache = dir.path().join("cache");
+    let rays = "0 0 0 0 0 -1\n".repeat(200_000);
+    let lsb = dir.path().join("s.lsb");
+    let mesh = format!("{}/scenes/meshes/sphere.obj", env!("CARGO_MANIFEST_DIR"));
+    let o = run(LSBAKE, &[&mesh, "-o", lsb.to_str().unwrap(), "-q"], "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let runs: [(&str, Vec<&str>, &str); 2] = [
+        (
+            LSRENDER,
+            vec![
+                &scene,
+                "-o",
+                image.to_str().unwrap(),
+                "--frames",
+                "2",
+                "--width",
+                "16",
+                "--height",
+                "12",
+                "--cache-dir",
+                cache.to_str().unwrap(),
+            ],
+            "",
+        ),
+        (LSRENDER, vec!["rays", lsb.to_str().unwrap()], &rays),
+    ];
+    for (cmd, args, input) in runs {
+        let mut child = Command::new(cmd)
+            .args(&args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let mut stdin = child.stdin.take().unwrap();
+        // The writer may find the pipe closed: it has stopped reading.
+        let _ = stdin.write_all(input.as_bytes());
+        drop(stdin);
+        let o = child.wait_with_output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {:?} {}",
+            o.status,
+            text(&o.stderr)
+        );
+        assert!(
+            !text(&o.stderr).contains("panicked"),
+            "{args:?}: {}",
+            text(&o.stderr)
+        );
+    }
+    for (args, want) in [
+        (vec![lsb.to_str().unwrap()], "is a baked asset, not a scene"),
+        (vec![mesh.as_str()], "is a mesh, not a scene"),
+        (vec!["rays", mesh.as_str()], "is a mesh: `lsbake"),
+    ] {
+        let o = run(LSRENDER, &args, "");
+        assert!(!o.status.success());
+        assert!(
+            text(&o.stderr).contains(want),
+            "{args:?}: {}",
+            text(&o.stderr)
+        );
+    }
+}

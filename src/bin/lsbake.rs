@@ -1,7 +1,6 @@
 //! `lsbake`: bake a mesh into a `.lsb` asset; inspect or verify one.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -13,7 +12,7 @@ use linespace::format::{self, Asset};
 use linespace::{tune, verify};
 
 mod cli;
-use cli::{clean_up_on_interrupt, spinner};
+use cli::{clean_up_on_interrupt, emit, is_broken_pipe, spinner};
 
 /// Bake a triangle mesh (OBJ, PLY, PLY.GZ, glTF, GLB) into a line-space asset.
 #[derive(Parser)]
@@ -123,6 +122,7 @@ fn main() -> ExitCode {
     };
     match result.and_then(|out| emit(&out)) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("lsbake: error: {e:#}");
             ExitCode::FAILURE
@@ -396,13 +396,4 @@ fn verify_file(file: &Path) -> Result<String> {
 /// The source hash as the usual XXH3-128 hex string (it is stored little-endian).
 fn hex(b: &[u8; 16]) -> String {
     format!("{:032x}", u128::from_le_bytes(*b))
-}
-
-/// Writes the command's output; a closed pipe (`lsbake info x.lsb | head`) is
-/// not an error.
-fn emit(out: &str) -> Result<()> {
-    match std::io::stdout().lock().write_all(out.as_bytes()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
 }

@@ -23,7 +23,7 @@ use linespace::trace::{Accel, Ray, Shadow, Tracer};
 use serde_json::json;
 
 mod cli;
-use cli::{clean_up_on_interrupt, spinner};
+use cli::{clean_up_on_interrupt, emit, is_broken_pipe, spinner};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -287,6 +287,7 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("lsrender: error: {e:#}");
             if e.downcast_ref::<NoGpu>().is_some() {
@@ -588,7 +589,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         report_validation(g);
     }
     if !a.quiet {
-        print_summary(&stats, &output, frames, a.no_output);
+        emit(&summary(&stats, &output, frames, a.no_output))?;
     }
     Ok(())
 }
@@ -599,14 +600,18 @@ fn shadowed_fraction(f: &Frame) -> f64 {
     f.shadowed.iter().filter(|&&s| s).count() as f64 / rays.max(1) as f64
 }
 
-fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) {
+/// The summary lines of a render (`s`: its statistics).
+fn summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
     let b = |v: &serde_json::Value| human_bytes(v.as_u64().unwrap_or(0));
     let i = &s["init_seconds"];
     let m = &s["memory"];
     if !no_output {
         let shown = frame_path(output, 0, frames);
-        println!(
+        let _ = writeln!(
+            out,
             "{}{}",
             shown.display(),
             if frames > 1 {
@@ -616,24 +621,34 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
             }
         );
     }
-    println!(
+    let _ = writeln!(
+        out,
         "  scene       {} instances, {} assets, {} lights, {}x{}, accel {}, top level {}, shadows {}",
         s["instances"], s["assets"].as_array().map_or(0, |a| a.len()), s["lights"],
         s["width"], s["height"], s["accel"].as_str().unwrap_or(""),
         s["tlas"].as_str().unwrap_or(""), s["shadows"].as_str().unwrap_or("")
     );
-    println!(
-        "  init        {:.2} ms: parse {:.2}, cache check {:.2}, bake {:.2}, open {:.2}, global bake {:.2}, top level {:.2}, solid shafts {:.2}",
+    let _ = writeln!(
+        out,
+        "  init        {:.2} ms: parse {:.2}, cache check {:.2}, bake {:.2}, open {:.2}, global bake {:.2}, top level {:.2}, solid shafts {:.2}{}",
         f(&i["total"]) * 1e3, f(&i["parse"]) * 1e3, f(&i["check_cache"]) * 1e3, f(&i["bake"]) * 1e3,
-        f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3, f(&i["solid_shafts"]) * 1e3
+        f(&i["open"]) * 1e3, f(&i["global_bake"]) * 1e3, f(&i["top_level"]) * 1e3, f(&i["solid_shafts"]) * 1e3,
+        if s["gpu"].is_null() { String::new() } else { format!(", gpu setup {:.2}", f(&i["gpu_setup"]) * 1e3) }
     );
-    println!(
-        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {} threads ({}){}",
+    let _ = writeln!(
+        out,
+        "  render      {:.1} ms total, {:.2} frames/s, {:.2} Mrays/s on {}{}",
         f(&s["render_seconds"]) * 1e3,
         f(&s["frames_per_second"]),
         f(&s["mrays_per_second"]),
-        s["threads"],
-        s["isa"].as_str().unwrap_or(""),
+        match s["gpu"]["device"].as_str() {
+            Some(device) => format!("the GPU ({device})"),
+            None => format!(
+                "{} threads ({})",
+                s["threads"],
+                s["isa"].as_str().unwrap_or("")
+            ),
+        },
         if s["reuse"].as_bool() == Some(true) && frames > 1 {
             format!(
                 ", {:.1}% of pixels reused from the frame before",
@@ -643,7 +658,8 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
             String::new()
         }
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  memory      peak RSS {}, heap after init {}, heap peak {}, asset files {}, top level {}, {} B per instance",
         b(&m["peak_rss_bytes"]), b(&m["heap_bytes_after_init"]), b(&m["heap_peak_bytes"]),
         b(&m["asset_file_bytes"]), b(&m["top_level_bytes"]), m["bytes_per_instance"]
@@ -651,7 +667,8 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
     let g = &s["gpu"];
     if !g.is_null() {
         let gm = &g["memory"];
-        println!(
+        let _ = writeln!(
+            out,
             "  gpu         {} ({}, denormals {}): setup {:.1} ms, upload {:.1} ms, kernel {:.1} ms ({:.2} Mrays/s), memory: assets {}, instances {}, image {}",
             g["device"].as_str().unwrap_or(""), g["device_type"].as_str().unwrap_or(""),
             if g["denormals_preserved"].as_bool() == Some(true) { "preserved" } else { "may flush" },
@@ -660,12 +677,14 @@ fn print_summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: b
         );
     }
     for a in s["assets"].as_array().into_iter().flatten() {
-        println!(
+        let _ = writeln!(
+            out,
             "  asset       {} ({} triangles, n {}, depth {}): file {}, resident {}, {} instances, bake {:.1} ms, open {:.2} ms",
             a["name"].as_str().unwrap_or(""), a["triangles"], a["n"], a["depth"], b(&a["file_bytes"]),
             b(&a["resident_bytes"]), a["instances"], f(&a["bake_seconds"]) * 1e3, f(&a["open_seconds"]) * 1e3
         );
     }
+    out
 }
 
 impl SceneArgs {
@@ -712,6 +731,12 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             })
         })?;
     } else {
+        if linespace::mesh::is_mesh_only(target) {
+            bail!(
+                "{} is a mesh: `lsbake {0}` bakes it into the asset that `lsrender rays` reads",
+                target.display()
+            );
+        }
         let asset = Asset::open(target)?;
         let offset = asset.view().header.frame_offset;
         // `tree` and `brute` are CPU-only walks; gpu_device says so.

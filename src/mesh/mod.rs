@@ -70,6 +70,15 @@ pub fn is_gltf(path: &Path) -> bool {
     name.ends_with(".gltf") || name.ends_with(".glb")
 }
 
+/// Whether `path` names a mesh that only `lsbake` and scenes read (`.obj`,
+/// `.ply`, `.ply.gz`; glTF files are scenes too).
+pub fn is_mesh_only(path: &Path) -> bool {
+    let name = lower_name(path);
+    [".obj", ".ply", ".ply.gz"]
+        .iter()
+        .any(|e| name.ends_with(e))
+}
+
 /// Loads a mesh, choosing the loader by file extension (case-insensitive).
 pub fn load(path: &Path) -> Result<TriMesh, MeshError> {
     let name = lower_name(path);

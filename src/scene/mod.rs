@@ -15,7 +15,7 @@ pub use placed::{asset_to_world, Placed};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use glam::{DAffine3, DMat3, DQuat, DVec3, Vec3};
 
 use crate::bake::Params;
@@ -173,6 +173,22 @@ impl Scene {
         let ext = path.extension().map(|e| e.to_ascii_lowercase());
         if ext.as_ref().is_some_and(|e| e == "gltf" || e == "glb") {
             return gltf::load(path, opts, on_bake);
+        }
+        // The wrong kind of file, named as such (as RON it would fail on
+        // its first byte).
+        if crate::format::is_lsb_path(path) {
+            bail!(
+                "{} is a baked asset, not a scene: `lsrender rays {0}` answers rays against \
+                 it, and a scene (.ron, .gltf, .glb) places it among its meshes",
+                path.display()
+            );
+        }
+        if crate::mesh::is_mesh_only(path) {
+            bail!(
+                "{} is a mesh, not a scene: a scene (.ron, .gltf, .glb) places it among its \
+                 meshes, and `lsbake {0}` bakes it for `lsrender rays`",
+                path.display()
+            );
         }
         let t = Instant::now();
         let text = std::fs::read_to_string(path)

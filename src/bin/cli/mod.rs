@@ -1,5 +1,20 @@
 //! What the command-line tools share.
 
+/// Writes `out` to standard output.
+pub fn emit(out: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    Ok(std::io::stdout().lock().write_all(out.as_bytes())?)
+}
+
+/// Whether `e` comes from writing to a pipe whose reader has gone (`| head`):
+/// the tools then stop quietly, as if the output had been read.
+pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 /// A spinner with the elapsed time and a message, or nothing with `quiet`.
 pub fn spinner(quiet: bool) -> indicatif::ProgressBar {
     if quiet {
