@@ -23,7 +23,7 @@ fn layout_glsl_matches_the_rust_records() {
     let path = shaders().join("layout.glsl");
     let want = linespace::gpu::layout::glsl();
     if bless() {
-        std::fs::write(&path, &want).unwrap();
+        linespace::output::write(&path, want.as_bytes()).unwrap();
         return;
     }
     let have = std::fs::read_to_string(&path).unwrap_or_default();
@@ -114,13 +114,20 @@ fn spirv_is_built_from_the_sources() {
     let version = glslc_version();
     if bless() {
         let version = version.expect("blessing needs glslc (Debian: glslc)");
+        // Every shader compiled before any file is replaced, each replaced
+        // whole: a failing shader leaves the committed set as it was.
         let out = tempfile::tempdir().unwrap();
-        for (src, _) in &sources {
-            let spv = src.with_extension("spv");
-            let bytes = compile(src, &out.path().join(spv.file_name().unwrap()));
-            std::fs::write(&spv, bytes).unwrap();
+        let built: Vec<(PathBuf, Vec<u8>)> = (sources.iter())
+            .map(|(src, _)| {
+                let spv = src.with_extension("spv");
+                let bytes = compile(src, &out.path().join(spv.file_name().unwrap()));
+                (spv, bytes)
+            })
+            .collect();
+        for (spv, bytes) in built {
+            linespace::output::write(&spv, &bytes).unwrap();
         }
-        std::fs::write(&build, record(&version, &sources)).unwrap();
+        linespace::output::write(&build, record(&version, &sources).as_bytes()).unwrap();
         return;
     }
     let recorded = std::fs::read_to_string(&build).unwrap_or_default();
@@ -145,10 +152,10 @@ fn spirv_is_built_from_the_sources() {
             common::skipped("rebuilding the committed SPIR-V: glslc not found");
         }
         Some(v) if v != recorded_version => {
-            eprintln!(
-                "glslc {v} is not the recorded {recorded_version}: source digests checked, \
-                 SPIR-V bytes not compared"
-            );
+            common::skipped(&format!(
+                "comparing the SPIR-V bytes: glslc {v} is not the recorded {recorded_version} \
+                 (source digests checked)"
+            ));
         }
         Some(_) => {
             let out = tempfile::tempdir().unwrap();

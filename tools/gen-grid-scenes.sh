@@ -4,7 +4,8 @@
 # material, baked with n = 6, depth = 3, a camera that frames the whole grid
 # from a 3/4 view above, one point light and ambient, 640×480.
 #
-#   tools/gen-grid-scenes.sh [OUTDIR]     (default: scenes/grids)
+#   tools/gen-grid-scenes.sh [OUTDIR]     (default: scenes/grids; the scenes
+#   name ../shared/data and out/grids relative to OUTDIR)
 #
 # Spacing 0.5: the gap between neighbouring objects is 0.5 × the mesh's
 # largest bounding-box extent, so grid points are 1.5 × that extent apart.
@@ -20,22 +21,28 @@ export LC_ALL=C
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/scenes/grids}
 mkdir -p "$out"
+out=$(cd "$out" && pwd)
+# The scenes name the shared meshes and their images relative to their own
+# folder (for the default one, ../../../shared/data and ../../out/grids).
+data=$(realpath -m --relative-to="$out" "$root/../shared/data")
+images=$(realpath -m --relative-to="$out" "$root/out/grids")
+trap 'rm -f "$out"/*.ron.tmp' EXIT
 
 # Bounding boxes (min x y z, max x y z) in the meshes' own coordinates, as
 # measured once with
 #   lsbake ../shared/data/stanford-bunny.obj -o /tmp/bunny.lsb -n 6 -d 3
 #   lsbake info /tmp/bunny.lsb            # the `bounds` line
 # (and the same for dragon_vrip.ply.gz); `lsbake info --json` gives the same
-# values to more digits. Paths are relative to the scenes' folder.
+# values to more digits.
 meshes=(
     # name | path | description | bounds
-    "bunny|../../../shared/data/stanford-bunny.obj|Stanford bunny (stanford-bunny.obj, 69,451 triangles)|-0.09469 0.032987 -0.061874 0.061009 0.187321 0.0588"
-    "dragon|../../../shared/data/dragon_vrip.ply.gz|Stanford dragon (dragon_vrip.ply.gz, 871,414 triangles)|-0.108324 0.0527295 -0.0504143 0.0965662 0.197173 0.0412075"
+    "bunny|$data/stanford-bunny.obj|Stanford bunny (stanford-bunny.obj, 69,451 triangles)|-0.09469 0.032987 -0.061874 0.061009 0.187321 0.0588"
+    "dragon|$data/dragon_vrip.ply.gz|Stanford dragon (dragon_vrip.ply.gz, 871,414 triangles)|-0.108324 0.0527295 -0.0504143 0.0965662 0.197173 0.0412075"
 )
 
 # One scene: mesh name, path, description, bounds, m.
 scene() {
-    awk -v name="$1" -v path="$2" -v desc="$3" -v bounds="$4" -v m="$5" '
+    awk -v name="$1" -v path="$2" -v desc="$3" -v bounds="$4" -v m="$5" -v images="$images" '
     function fmt(x) { x = sprintf("%.6f", x); if (x == "-0.000000") x = "0.000000"; return x }
     function v3(x, y, z) { return "(" fmt(x) ", " fmt(y) ", " fmt(z) ")" }
     BEGIN {
@@ -64,7 +71,7 @@ scene() {
         printf "// gap 0.5 x the largest extent (%s), so %s between centres.\n", fmt(ext), fmt(d)
         printf "Scene(\n"
         printf "    camera: (eye: %s, target: (0, 0, 0), fov: %d, width: 640, height: 480),\n", v3(ex, ey, ez), fov
-        printf "    output: \"../../out/grids/%s-m%d.png\",\n", name, m
+        printf "    output: \"%s/%s-m%d.png\",\n", images, name, m
         printf "    background: (0.02, 0.03, 0.05),\n"
         printf "    ambient: 0.1,\n"
         printf "    lights: [\n"

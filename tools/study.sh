@@ -7,7 +7,16 @@
 # Writes Markdown tables (and plots) to out/study/; needs ../shared/data.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-what=${1:-all}
-shift || true
-cargo bench --bench study -- "$what" "$@"
+usage="usage: tools/study.sh [thesis|tradeoff|scaling|dynamic|all] [--quick]"
+what=all
+quick=()
+for a in "$@"; do
+    case $a in
+        thesis | tradeoff | scaling | dynamic | all) what=$a ;;
+        --quick) quick=(--quick) ;;
+        -h | --help) echo "$usage"; exit 0 ;;
+        *) echo "tools/study.sh: unknown argument '$a'" >&2; echo "$usage" >&2; exit 2 ;;
+    esac
+done
+cargo bench --bench study -- "$what" "${quick[@]}"
 echo "tables and plots: out/study/"

@@ -806,11 +806,12 @@ fn write_any(out: &mut impl Write, hit: bool) -> std::io::Result<()> {
 }
 
 /// A closest-hit answer line: `t [instance] prim u v` (the instance for
-/// scenes only), or `miss`.
+/// scenes only), or `miss`. A barycentric of -0 is written 0.
 fn write_closest(
     out: &mut impl Write,
     hit: Option<(f32, Option<u32>, u32, f32, f32)>,
 ) -> std::io::Result<()> {
+    let hit = hit.map(|(t, i, p, u, v)| (t, i, p, u + 0.0, v + 0.0));
     match hit {
         None => writeln!(out, "miss"),
         Some((t, Some(i), p, u, v)) => writeln!(out, "{t} {i} {p} {u} {v}"),

@@ -279,7 +279,7 @@ impl SceneDesc {
         }
         if !(c.fov > 0.0 && c.fov < 180.0) {
             return Err(format!(
-                "camera.fov {} must be between 0 and 180 degrees",
+                "camera.fov {} must be strictly between 0 and 180 degrees",
                 c.fov
             ));
         }
