@@ -924,3 +924,44 @@ fn closed_pipes_and_wrong_files() {
         );
     }
 }
+
+/// A read-only folder holds no bakes, even for a process that could write
+/// it anyway (root): the bake goes to the user cache directory.
+#[cfg(unix)]
+#[test]
+fn read_only_mesh_folders_get_no_bakes() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).unwrap();
+    let mesh = data.join("sphere.obj");
+    std::fs::copy(
+        format!("{}/scenes/meshes/sphere.obj", env!("CARGO_MANIFEST_DIR")),
+        &mesh,
+    )
+    .unwrap();
+    let scene = dir.path().join("s.ron");
+    std::fs::write(
+        &scene,
+        r#"(camera: (eye: (0, 0, 5), target: (0, 0, 0), width: 8, height: 6),
+            meshes: {"s": (path: "data/sphere.obj", n: 4, depth: 1)},
+            instances: [(mesh: "s")])"#,
+    )
+    .unwrap();
+    std::fs::set_permissions(&data, std::fs::Permissions::from_mode(0o555)).unwrap();
+    let cache = dir.path().join("xdg");
+    let o = Command::new(LSRENDER)
+        .args([scene.to_str().unwrap(), "--no-output", "-q"])
+        .env("XDG_CACHE_HOME", &cache)
+        .output()
+        .unwrap();
+    std::fs::set_permissions(&data, std::fs::Permissions::from_mode(0o755)).unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let beside: Vec<_> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(beside, ["sphere.obj"], "the read-only folder was written");
+    let cached = std::fs::read_dir(cache.join("linespace")).unwrap().count();
+    assert_eq!(cached, 1, "one bake in the user cache");
+}

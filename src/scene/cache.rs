@@ -131,6 +131,10 @@ pub fn resolve_part(
             errors.push(format!("{}: not a regular file", c.display()));
             continue;
         }
+        if read_only_folder(c) {
+            errors.push(format!("{}: its folder is read-only", c.display()));
+            continue;
+        }
         match crate::output::Pending::create(c) {
             Ok(p) => {
                 place = Some((c, p));
@@ -173,6 +177,24 @@ pub fn resolve_part(
             open_seconds: t.elapsed().as_secs_f64(),
         },
     ))
+}
+
+/// Whether `path`'s folder exists and grants no one write permission: a
+/// read-only folder (a shared data set) holds no bakes, even where the
+/// process could write it anyway (as root).
+fn read_only_folder(path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        let dir = dir.unwrap_or(Path::new("."));
+        std::fs::metadata(dir).is_ok_and(|m| m.permissions().mode() & 0o222 == 0)
+    }
+    #[cfg(not(unix))]
+    {
+        std::fs::metadata(path.parent().unwrap_or(Path::new(".")))
+            .is_ok_and(|m| m.permissions().readonly())
+    }
 }
 
 /// Where a bake of `source` with `params` may be cached, in the order tried.
