@@ -25,14 +25,15 @@ if ! has_validation; then
 fi
 # CI=true: a missing driver or device fails instead of skipping.
 export CI=true
-cargo build --release --tests --benches
-# The tests must run on a GPU, not on a CPU driver (LINESPACE_VK_DEVICE picks one).
+# The tests must run on a GPU, not on a CPU driver (LINESPACE_VK_DEVICE picks
+# one): asked of lsrender alone, before the tests and benches are built.
 cargo run --release --quiet --bin lsrender -- scenes/default.ron --backend vulkan \
     --width 64 --height 48 --no-output -q --stats-json target/gpu-check.json
 if grep -q '"device_type": "cpu"' target/gpu-check.json; then
     echo "the Vulkan device is a CPU driver; set LINESPACE_VK_DEVICE to a GPU's name" >&2
     exit 1
 fi
+cargo build --release --tests --benches
 cargo test --release --lib gpu::vk
 cargo test --release --test gpu --test cli
 cargo bench --bench backends -- --width "${WIDTH:-1920}" --height "${HEIGHT:-1080}" --repeat "${REPEAT:-5}"
