@@ -39,7 +39,7 @@ struct BakeArgs {
     /// Children per axis of each inner node (2..=16).
     #[arg(short, default_value_t = Params::default().n)]
     n: u32,
-    /// Levels of inner nodes (1..=8).
+    /// Levels of inner nodes (1..=8; n^depth at most 2^20).
     #[arg(short, long, default_value_t = Params::default().depth)]
     depth: u32,
     /// Print the summary as JSON on stdout.

@@ -374,6 +374,17 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         })
         .transpose()?;
     let mut scene = load_scene(path, &a.scene_args, a.quiet)?;
+    if let Shadow::Shaft { level, .. } = a.shadows {
+        let depth = scene.assets.iter().map(|s| s.asset.header.depth).max();
+        if depth.is_some_and(|d| level >= d) {
+            eprintln!(
+                "lsrender: --shadows {}: no asset here has inner nodes at depth {level} (the \
+                 deepest are at {}), so every shadow ray is exact",
+                a.shadows,
+                depth.unwrap() - 1
+            );
+        }
+    }
     if let Some(w) = a.width {
         scene.camera.width = w;
     }
@@ -600,6 +611,20 @@ fn shadowed_fraction(f: &Frame) -> f64 {
     f.shadowed.iter().filter(|&&s| s).count() as f64 / rays.max(1) as f64
 }
 
+/// The written file `path` as briefly as it can be named exactly: from the
+/// current folder where it lies under it (`scenes/../out/x.png` is shown
+/// `out/x.png`), else absolute; as given where it cannot be resolved.
+fn tidy(path: &Path) -> PathBuf {
+    let Ok(full) = std::fs::canonicalize(path) else {
+        return path.to_owned();
+    };
+    let here = std::env::current_dir().and_then(std::fs::canonicalize);
+    match here.as_ref().map(|h| full.strip_prefix(h)) {
+        Ok(Ok(rel)) => rel.to_owned(),
+        _ => full,
+    }
+}
+
 /// The summary lines of a render (`s`: its statistics).
 fn summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) -> String {
     use std::fmt::Write as _;
@@ -609,7 +634,7 @@ fn summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) -
     let i = &s["init_seconds"];
     let m = &s["memory"];
     if !no_output {
-        let shown = frame_path(output, 0, frames);
+        let shown = tidy(&frame_path(output, 0, frames));
         let _ = writeln!(
             out,
             "{}{}",
