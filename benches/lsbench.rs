@@ -142,11 +142,12 @@ fn bake_row(name: &str, m: &mesh::TriMesh, p: Params, load_s: f64) -> Asset {
 }
 
 /// Open times in ms: the median and the largest of 21 with the file in the
-/// page cache, and, where the system can drop a file's pages (Unix), the
-/// median of 7 opens each after its pages were dropped (from the disk; a
-/// file on a RAM disk or a hypervisor's cache may still be fast).
+/// page cache, and, where the system can drop a file's pages (Linux), the
+/// median of 7 opens each after its pages were dropped (from the disk; the
+/// file lies under the target folder, not in a temporary folder that may be
+/// a RAM disk, but a hypervisor's cache may still make it fast).
 fn open_time(a: &Asset) -> (f64, f64, Option<f64>) {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).unwrap();
     let path = dir.path().join("bench.lsb");
     linespace::output::write(&path, a.bytes()).unwrap();
     let open = || {
@@ -157,7 +158,7 @@ fn open_time(a: &Asset) -> (f64, f64, Option<f64>) {
     };
     let mut times: Vec<f64> = (0..21).map(|_| open()).collect();
     times.sort_by(f64::total_cmp);
-    #[cfg(unix)]
+    #[cfg(target_os = "linux")]
     let cold = {
         use std::os::fd::AsRawFd;
         let f = std::fs::File::open(&path).unwrap();
@@ -174,7 +175,7 @@ fn open_time(a: &Asset) -> (f64, f64, Option<f64>) {
         cold.sort_by(f64::total_cmp);
         (cold.len() == 7).then(|| cold[3])
     };
-    #[cfg(not(unix))]
+    #[cfg(not(target_os = "linux"))]
     let cold = None;
     (times[10], times[20], cold)
 }

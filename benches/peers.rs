@@ -920,7 +920,7 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
     let ff_reps = if quick { 1 } else { 5 };
     let [o, e, b] = first_frames(&lsb, &raw, ff_reps);
     let first = format!(
-        "| {name} | {:.1} + {:.1} = **{:.1}** | {:.1} + {:.1} = {:.1} | {:.1} + {:.1} = {:.1} | {} / {} / {} | {} / {} / {} |",
+        "| {name} | {:.1} / {:.1} / **{:.1}** | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {} / {} / {} | {} / {} / {} |",
         o.0,
         o.1,
         o.2,
@@ -1065,8 +1065,8 @@ fn main() {
         &rows(|r| &r.agree),
     );
     table(
-        &format!("Time to first frame from a fresh process (ms, medians: open or build + {FRAME_W}×{FRAME_H} primary and shadow rays = total, {threads} threads; the peers' default builds)"),
-        &["scene", "ours (open + frame)", "Embree (device + build + frame)", "obvhs (build + frame)", "hits ours / Embree / obvhs", "shadowed ours / Embree / obvhs"],
+        &format!("Time to first frame from a fresh process (ms, medians of each: ready (open or build) / {FRAME_W}×{FRAME_H} primary and shadow rays / total, {threads} threads; the peers' default builds)"),
+        &["scene", "ours (open / frame / total)", "Embree (device and build / frame / total)", "obvhs (build / frame / total)", "hits ours / Embree / obvhs", "shadowed ours / Embree / obvhs"],
         &rows(|r| std::slice::from_ref(&r.first)),
     );
 }

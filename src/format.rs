@@ -230,6 +230,10 @@ pub fn is_lsb_path(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("lsb"))
 }
 
+/// The bytes one read-ahead request of [`Asset::open`] asks for.
+#[cfg(target_os = "linux")]
+const READ_AHEAD: usize = 128 << 10;
+
 impl Asset {
     /// Maps and validates a file. Opening reads the header, rkyv's structural
     /// check, and the index arrays (children, occupancy, leaf offsets and leaf
@@ -330,8 +334,8 @@ impl Asset {
         // Validation reads the index arrays: read them ahead in large requests
         // (the map's random-access advice would otherwise read a file that is
         // not in the page cache a page at a time: bunny, dragon and Sponza
-        // opened in 41-48, 135-324 and 53-694 ms cold, 4-7, 9-15 and 5-14 ms
-        // with this), then map their pages in one call each rather than a
+        // at n 6, d 3 opened in 41-48, 135-324 and 53-694 ms cold, in 4-17,
+        // 9-24 and 5-20 ms with this), then map their pages in one call each rather than a
         // fault per 64 KiB (hints; failure is harmless, and the line spaces
         // and triangles stay unread).
         #[cfg(target_os = "linux")]
@@ -341,7 +345,12 @@ impl Asset {
                 let start = s[first].offset.min(end) as usize;
                 let stop = (s[last].offset.saturating_add(s[last].len)).min(end) as usize;
                 if stop > start {
-                    let _ = map.advise_range(memmap2::Advice::WillNeed, start, stop - start);
+                    // The kernel reads ahead at most a device's worth (often
+                    // 128 KiB) per call, so the range is asked for in pieces.
+                    for at in (start..stop).step_by(READ_AHEAD) {
+                        let len = READ_AHEAD.min(stop - at);
+                        let _ = map.advise_range(memmap2::Advice::WillNeed, at, len);
+                    }
                     let _ = map.advise_range(memmap2::Advice::PopulateRead, start, stop - start);
                 }
             }

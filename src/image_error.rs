@@ -652,7 +652,7 @@ mod tests {
     /// values the reference implementation gives for the same images as
     /// PNG files: NVIDIA's `flip-evaluator` 1.7 from PyPI, `evaluate(ref,
     /// test, "LDR")` with its default 67.02 pixels per degree (the formulas
-    /// and the script are in `docs/measurements.md`). On the renders of
+    /// and the call are in `docs/measurements.md`). On the renders of
     /// `scenes/grids/bunny-m3.ron` it agreed to 6e-7 as well.
     #[test]
     fn matches_the_reference_implementation() {

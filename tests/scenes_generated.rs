@@ -4,7 +4,7 @@
 mod common;
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use linespace::scene::desc::SceneDesc;
@@ -19,19 +19,14 @@ fn ron_files(dir: &Path) -> BTreeSet<String> {
         .collect()
 }
 
-/// A fresh, empty folder under the system's temporary folder.
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("linespace-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// Running the generator again gives exactly the committed files, so they
 /// cannot go stale (after editing the script, run it and commit the result).
 #[test]
 fn grid_scenes_match_their_generator() {
-    let out = scratch("grids");
+    // Two levels below the root, as scenes/grids is (the scenes' paths are
+    // relative to their folder), and not in out/, where their images go.
+    let out = Path::new(ROOT).join(format!("target/grids-check-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
     let run = Command::new("bash")
         .arg(Path::new(ROOT).join("tools/gen-grid-scenes.sh"))
         .arg(&out)
@@ -71,6 +66,7 @@ fn grid_scenes_match_their_generator() {
         );
     }
     std::fs::remove_dir_all(&out).unwrap();
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// Every committed scene parses and passes the checks; the grids hold m³

@@ -24,8 +24,8 @@ mkdir -p "$out"
 out=$(cd "$out" && pwd)
 # The scenes name the shared meshes and their images relative to their own
 # folder (for the default one, ../../../shared/data and ../../out/grids).
-data=$(realpath -m --relative-to="$out" "$root/../shared/data")
-images=$(realpath -m --relative-to="$out" "$root/out/grids")
+data=$(realpath -m -s --relative-to="$out" "$root/../shared/data")
+images=$(realpath -m -s --relative-to="$out" "$root/out/grids")
 trap 'rm -f "$out"/*.ron.tmp' EXIT
 
 # Bounding boxes (min x y z, max x y z) in the meshes' own coordinates, as

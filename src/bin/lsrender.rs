@@ -374,17 +374,6 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         })
         .transpose()?;
     let mut scene = load_scene(path, &a.scene_args, a.quiet)?;
-    if let Shadow::Shaft { level, .. } = a.shadows {
-        let depth = scene.assets.iter().map(|s| s.asset.header.depth).max();
-        if depth.is_some_and(|d| level >= d) {
-            eprintln!(
-                "lsrender: --shadows {}: no asset here has inner nodes at depth {level} (the \
-                 deepest are at {}), so every shadow ray is exact",
-                a.shadows,
-                depth.unwrap() - 1
-            );
-        }
-    }
     if let Some(w) = a.width {
         scene.camera.width = w;
     }
@@ -416,6 +405,21 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         .then(|| bake_global(&scene, 0.0, gp))
         .transpose()?;
     let global_bake_s = global.as_ref().map_or(0.0, |g| g.seconds);
+    // Shadow rays walk the global bake in global mode, the assets in local.
+    if let (Shadow::Shaft { level, .. }, false) = (a.shadows, mode == Mode::Brute) {
+        let depth = match &global {
+            Some(g) => Some(g.asset.header.depth),
+            None => scene.assets.iter().map(|s| s.asset.header.depth).max(),
+        };
+        if let Some(d) = depth.filter(|&d| level >= d) {
+            eprintln!(
+                "lsrender: --shadows {}: no tree here has inner nodes at depth {level} (the \
+                 deepest are at {}), so every shadow ray is exact",
+                a.shadows,
+                d - 1
+            );
+        }
+    }
     let t = Instant::now();
     let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global)?;
     let tlas_s = t.elapsed().as_secs_f64();
@@ -724,7 +728,13 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         .map(|e| e.to_ascii_lowercase())
         .is_some_and(|e| e == "ron" || e == "gltf" || e == "glb");
     let stdin = std::io::stdin().lock();
-    let mut out = BufWriter::new(std::io::stdout().lock());
+    let mut out = BufWriter::new(cli::stdout());
+    if !is_scene && linespace::mesh::is_mesh_only(target) {
+        bail!(
+            "{} is a mesh: `lsbake {0}` bakes it into the asset that `lsrender rays` reads",
+            target.display()
+        );
+    }
     if !is_scene && frame != 0.0 {
         bail!(
             "--frame applies to scenes; {} is an asset",
@@ -756,12 +766,6 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             })
         })?;
     } else {
-        if linespace::mesh::is_mesh_only(target) {
-            bail!(
-                "{} is a mesh: `lsbake {0}` bakes it into the asset that `lsrender rays` reads",
-                target.display()
-            );
-        }
         let asset = Asset::open(target)?;
         let offset = asset.view().header.frame_offset;
         // `tree` and `brute` are CPU-only walks; gpu_device says so.
@@ -831,12 +835,12 @@ fn write_any(out: &mut impl Write, hit: bool) -> std::io::Result<()> {
 }
 
 /// A closest-hit answer line: `t [instance] prim u v` (the instance for
-/// scenes only), or `miss`. A barycentric of -0 is written 0.
+/// scenes only), or `miss`. A -0 is written 0.
 fn write_closest(
     out: &mut impl Write,
     hit: Option<(f32, Option<u32>, u32, f32, f32)>,
 ) -> std::io::Result<()> {
-    let hit = hit.map(|(t, i, p, u, v)| (t, i, p, u + 0.0, v + 0.0));
+    let hit = hit.map(|(t, i, p, u, v)| (t + 0.0, i, p, u + 0.0, v + 0.0));
     match hit {
         None => writeln!(out, "miss"),
         Some((t, Some(i), p, u, v)) => writeln!(out, "{t} {i} {p} {u} {v}"),

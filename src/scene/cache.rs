@@ -190,10 +190,12 @@ fn read_only_folder(path: &Path) -> bool {
         let dir = dir.unwrap_or(Path::new("."));
         std::fs::metadata(dir).is_ok_and(|m| m.permissions().mode() & 0o222 == 0)
     }
+    // Elsewhere a folder's read-only mark does not mean that (Windows
+    // ignores it for folders): the write is tried.
     #[cfg(not(unix))]
     {
-        std::fs::metadata(path.parent().unwrap_or(Path::new(".")))
-            .is_ok_and(|m| m.permissions().readonly())
+        let _ = path;
+        false
     }
 }
 

@@ -3,15 +3,49 @@
 /// Writes `out` to standard output.
 pub fn emit(out: &str) -> anyhow::Result<()> {
     use std::io::Write;
-    Ok(std::io::stdout().lock().write_all(out.as_bytes())?)
+    Ok(stdout().write_all(out.as_bytes())?)
 }
 
-/// Whether `e` comes from writing to a pipe whose reader has gone (`| head`):
-/// the tools then stop quietly, as if the output had been read.
+/// Standard output, whose closed pipe (`| head`) is an error of its own
+/// ([`StdoutClosed`]), told apart from a closed pipe an output file was.
+pub fn stdout() -> impl std::io::Write {
+    Stdout(std::io::stdout().lock())
+}
+
+/// The reader of standard output has gone.
+#[derive(Debug, thiserror::Error)]
+#[error("standard output was closed")]
+pub struct StdoutClosed;
+
+struct Stdout(std::io::StdoutLock<'static>);
+
+impl Stdout {
+    fn mark(e: std::io::Error) -> std::io::Error {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::io::Error::new(std::io::ErrorKind::BrokenPipe, StdoutClosed)
+        } else {
+            e
+        }
+    }
+}
+
+impl std::io::Write for Stdout {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.write(buf).map_err(Self::mark)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush().map_err(Self::mark)
+    }
+}
+
+/// Whether `e` comes from writing to standard output after its reader went
+/// (`| head`): the tools then stop quietly, as if it had been read. A closed
+/// pipe that an output file (`-o`) was is an error like any other.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
         c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            .and_then(|io| io.get_ref())
+            .is_some_and(|inner| inner.is::<StdoutClosed>())
     })
 }
 
