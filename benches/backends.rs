@@ -115,15 +115,16 @@ fn main() {
         scene.camera.height = a.height;
         let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
         world.prepare(a.shadow);
+        // One frame to warm up (page faults of the assets, the thread
+        // pool), as the GPU gets, then the measured ones.
+        let mut cpu_frame = render::render(&world, &scene.camera, a.shadow).unwrap();
         let mut cpu_s = Vec::new();
-        let mut cpu_frame = None;
         for _ in 0..a.repeat {
             let t = Instant::now();
             let f = render::render(&world, &scene.camera, a.shadow).unwrap();
             cpu_s.push(t.elapsed().as_secs_f64());
-            cpu_frame = Some(f);
+            cpu_frame = f;
         }
-        let cpu_frame = cpu_frame.expect("at least one repeat");
         let n = rays(&cpu_frame);
         let cpu_rate = n / median(cpu_s) / 1e6;
         let name = path
@@ -141,14 +142,19 @@ fn main() {
         let mut g = GpuScene::new(dev, &world).unwrap();
         // One frame to warm up (first-dispatch costs), then the measured ones.
         let warm = g.render(&scene.camera, a.shadow).unwrap();
+        let mut d = cpu_frame.diff(&warm.frame);
         let (mut kernel_s, mut wall_s) = (Vec::new(), Vec::new());
         for _ in 0..a.repeat {
             let t = Instant::now();
             let f = g.render(&scene.camera, a.shadow).unwrap();
             wall_s.push(t.elapsed().as_secs_f64());
             kernel_s.push(f.gpu_seconds);
+            // Every frame is compared (the most differing pixels shown).
+            let e = cpu_frame.diff(&f.frame);
+            d.hits = d.hits.max(e.hits);
+            d.shadows = d.shadows.max(e.shadows);
+            d.colours = d.colours.max(e.colours);
         }
-        let d = cpu_frame.diff(&warm.frame);
         let kernel = n / median(kernel_s) / 1e6;
         let wall = n / median(wall_s) / 1e6;
         let m = g.memory();
