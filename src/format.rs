@@ -334,10 +334,10 @@ impl Asset {
         // Validation reads the index arrays: read them ahead in large requests
         // (the map's random-access advice would otherwise read a file that is
         // not in the page cache a page at a time: bunny, dragon and Sponza
-        // at n 6, d 3 opened in 41-48, 135-324 and 53-694 ms cold, in 4-17,
-        // 9-24 and 5-20 ms with this), then map their pages in one call each rather than a
-        // fault per 64 KiB (hints; failure is harmless, and the line spaces
-        // and triangles stay unread).
+        // at n 6, d 3 opened in 41-48, 135-324 and 53-694 ms cold, and in
+        // about 4-17, 8-25 and 5-20 ms with this), then map their pages in
+        // one call each rather than a fault per 64 KiB (hints; failure is
+        // harmless, and the line spaces and triangles stay unread).
         #[cfg(target_os = "linux")]
         if let Backing::Mapped(map) = &backing {
             let s = &header.sections;
