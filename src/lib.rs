@@ -30,10 +30,11 @@ pub mod trace;
 pub mod tune;
 pub mod verify;
 
-/// Says that a unit test skipped something, on standard error itself: a
-/// passing test's `eprintln!` is captured and never shown.
-#[cfg(test)]
-fn test_skipped(what: &str) {
+/// Says that a test skipped something, on standard error itself: a passing
+/// test's `eprintln!` is captured and never shown, so a skip would look
+/// like a pass. For this crate's tests, unit and integration.
+#[doc(hidden)]
+pub fn test_skipped(what: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "SKIPPED {what}");
 }

@@ -133,7 +133,7 @@ fn bake_info_verify_and_rays() {
         args.extend_from_slice(extra);
         let o = run(LSRENDER, &args, &rays);
         if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-            common::skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
+            linespace::test_skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
             break;
         }
         assert!(o.status.success(), "{}", text(&o.stderr));
@@ -441,7 +441,7 @@ fn scene_rays_agree_across_accels() {
         let o = run(LSRENDER, &args, &rays);
         let err = text(&o.stderr);
         if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-            common::skipped(&format!("the Vulkan backend: {err}"));
+            linespace::test_skipped(&format!("the Vulkan backend: {err}"));
             return None;
         }
         assert!(err.contains("stdin:801: ray direction is zero"), "{err}");
@@ -542,7 +542,7 @@ fn vulkan_stats_report_the_device_and_its_memory() {
         "",
     );
     if o.status.code() == Some(3) && std::env::var("CI").as_deref() != Ok("true") {
-        common::skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
+        linespace::test_skipped(&format!("the Vulkan backend: {}", text(&o.stderr)));
         return;
     }
     assert!(o.status.success(), "{}", text(&o.stderr));
@@ -797,6 +797,10 @@ fn rays_answer_before_the_input_ends() {
         ),
         (&["--threads", "0", "x.ron"][..], "--threads"),
         (&["--threads", "5000", "x.ron"][..], "--threads"),
+        // The wrong kind of file, named as such.
+        (&[lsb][..], "is a baked asset, not a scene"),
+        (&[sphere][..], "is a mesh, not a scene"),
+        (&["rays", sphere][..], "is a mesh: `lsbake"),
     ] {
         let o = run(LSRENDER, args, "");
         assert!(
@@ -852,17 +856,17 @@ fn an_interrupted_bake_leaves_no_temporary_file() {
 }
 
 /// A reader that goes away (`| head -1`) ends the tools quietly: no panic,
-/// no error, status 0; and the wrong kind of file is named as such.
+/// no error, status 0.
 #[test]
-fn closed_pipes_and_wrong_files() {
+fn closed_output_pipes_end_quietly() {
     let dir = tempfile::tempdir().unwrap();
     let scene = format!("{}/scenes/default.ron", env!("CARGO_MANIFEST_DIR"));
     let image = dir.path().join("x.png");
     let cache = dir.path().join("cache");
     let rays = "0 0 0 0 0 -1\n".repeat(200_000);
     let lsb = dir.path().join("s.lsb");
-    let mesh = format!("{}/scenes/meshes/sphere.obj", env!("CARGO_MANIFEST_DIR"));
-    let o = run(LSBAKE, &[&mesh, "-o", lsb.to_str().unwrap(), "-q"], "");
+    let mesh = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/meshes/sphere.obj");
+    let o = run(LSBAKE, &[mesh, "-o", lsb.to_str().unwrap(), "-q"], "");
     assert!(o.status.success(), "{}", text(&o.stderr));
     let runs: [(&str, Vec<&str>, &str); 2] = [
         (
@@ -906,19 +910,6 @@ fn closed_pipes_and_wrong_files() {
         );
         assert!(
             !text(&o.stderr).contains("panicked"),
-            "{args:?}: {}",
-            text(&o.stderr)
-        );
-    }
-    for (args, want) in [
-        (vec![lsb.to_str().unwrap()], "is a baked asset, not a scene"),
-        (vec![mesh.as_str()], "is a mesh, not a scene"),
-        (vec!["rays", mesh.as_str()], "is a mesh: `lsbake"),
-    ] {
-        let o = run(LSRENDER, &args, "");
-        assert!(!o.status.success());
-        assert!(
-            text(&o.stderr).contains(want),
             "{args:?}: {}",
             text(&o.stderr)
         );

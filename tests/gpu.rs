@@ -43,7 +43,7 @@ fn device() -> Option<Device> {
                 std::env::var("CI").as_deref() != Ok("true"),
                 "CI needs Vulkan (mesa-vulkan-drivers, vulkan-validationlayers): {e}"
             );
-            common::skipped(&e.to_string());
+            linespace::test_skipped(&e.to_string());
             None
         }
         Err(e) => panic!("{e}"),

@@ -5,8 +5,6 @@
 //! patch) gives the committed bytes.
 //! `LINESPACE_BLESS=1` rewrites all of it instead (`tools/build-shaders.sh`).
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -149,10 +147,10 @@ fn spirv_is_built_from_the_sources() {
                 std::env::var("CI").as_deref() != Ok("true"),
                 "glslc is missing (Debian: glslc); CI must rebuild the committed SPIR-V"
             );
-            common::skipped("rebuilding the committed SPIR-V: glslc not found");
+            linespace::test_skipped("rebuilding the committed SPIR-V: glslc not found");
         }
         Some(v) if v != recorded_version => {
-            common::skipped(&format!(
+            linespace::test_skipped(&format!(
                 "comparing the SPIR-V bytes: glslc {v} is not the recorded {recorded_version} \
                  (source digests checked)"
             ));

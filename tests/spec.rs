@@ -47,18 +47,30 @@ fn worked_example(dir: &Path) -> std::path::PathBuf {
         "EOF\n",
     );
     std::fs::write(dir.join("x.obj"), obj).unwrap();
-    let lsb = dir.join("x.lsb");
-    let out = Command::new(LSBAKE)
-        .args(["x.obj", "-n", "2", "-d", "1", "-o", "x.lsb", "-q"])
-        .current_dir(dir)
-        .output()
-        .unwrap();
+    // The spec's own command line, in `dir` instead of /tmp.
+    let line = between(
+        &spec,
+        "## 9. Worked example",
+        "target/release/lsbake /tmp/x.obj",
+        "\n",
+    );
+    let args: Vec<String> = format!("/tmp/x.obj{line}")
+        .split_whitespace()
+        .map(|a| a.replace("/tmp/", ""))
+        .collect();
+    succeeded(Command::new(LSBAKE).args(&args).arg("-q").current_dir(dir));
+    dir.join("x.lsb")
+}
+
+/// `cmd`'s output, which must be a success.
+fn succeeded(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
     assert!(
         out.status.success(),
-        "{}",
+        "{cmd:?} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    lsb
+    out
 }
 
 #[test]
@@ -84,11 +96,11 @@ fn the_worked_example_is_what_the_writer_writes() {
     }
     assert_eq!(bytes.len(), want.len());
     // `lsbake info` prints what §9 shows (but for the path and timing).
-    let info = Command::new(LSBAKE)
-        .args(["info", "x.lsb"])
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
+    let info = succeeded(
+        Command::new(LSBAKE)
+            .args(["info", "x.lsb"])
+            .current_dir(dir.path()),
+    );
     let got = String::from_utf8(info.stdout).unwrap();
     let shown = between(&spec, "`lsbake info` prints", "```\n", "```");
     let got: Vec<&str> = got.lines().filter(|l| !l.contains("opened in")).collect();
@@ -113,7 +125,7 @@ fn python() -> Option<&'static str> {
         std::env::var("CI").as_deref() != Ok("true"),
         "CI needs python3 to run the spec's reference reader"
     );
-    common::skipped("the spec's reference reader: no python3 here");
+    linespace::test_skipped("the spec's reference reader: no python3 here");
     None
 }
 
@@ -168,16 +180,7 @@ for p in sys.argv[2:]:
     let sphere = dir.path().join("s.lsb");
     std::fs::write(&sphere, bake_bytes(&generate::icosphere(2), 4, 2)).unwrap();
     let files = [&example, &golden, &sphere];
-    let out = Command::new(python)
-        .arg(&script)
-        .args(files)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "the reference reader failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = succeeded(Command::new(python).arg(&script).args(files));
     let got = String::from_utf8(out.stdout).unwrap();
     let got: Vec<&str> = got.lines().collect();
     assert_eq!(got.len(), files.len());

@@ -214,31 +214,17 @@ pub fn walk_nodes(
             ::gltf::scene::Transform::Matrix { matrix } => {
                 DMat4::from_cols_array_2d(&matrix.map(|col| col.map(f64::from)))
             }
-            // glTF asks for unit quaternions, but files carry them only to
-            // their writer's precision, and a longer one would also scale:
-            // normalised, as EXT_mesh_gpu_instancing's are.
             ::gltf::scene::Transform::Decomposed {
                 translation,
                 rotation,
                 scale,
-            } => {
-                let q = DQuat::from_array(rotation.map(f64::from));
-                if !(q.is_finite() && q.length() > 0.0) {
-                    return Err(MeshError::parse(
-                        path,
-                        None,
-                        format!(
-                            "node {}: rotation {rotation:?} is not a rotation",
-                            node.index()
-                        ),
-                    ));
-                }
-                DMat4::from_scale_rotation_translation(
-                    Vec3::from(scale).as_dvec3(),
-                    q.normalize(),
-                    Vec3::from(translation).as_dvec3(),
-                )
-            }
+            } => DMat4::from_scale_rotation_translation(
+                Vec3::from(scale).as_dvec3(),
+                unit_rotation(rotation).map_err(|e| {
+                    MeshError::parse(path, None, format!("node {}: {e}", node.index()))
+                })?,
+                Vec3::from(translation).as_dvec3(),
+            ),
         };
         let world = *parent * local;
         f(node, &world)?;
@@ -487,13 +473,27 @@ fn gpu_instances(
                 let sc = s
                     .as_ref()
                     .map_or(DVec3::ONE, |v| Vec3::from(v[i]).as_dvec3());
-                let ro = r.as_ref().map_or(DQuat::IDENTITY, |v| {
-                    DQuat::from_array(v[i].map(f64::from)).normalize()
-                });
-                DAffine3::from_scale_rotation_translation(sc, ro, tr)
+                let ro = match &r {
+                    Some(v) => unit_rotation(v[i])
+                        .map_err(|e| format!("EXT_mesh_gpu_instancing instance {i}: {e}"))?,
+                    None => DQuat::IDENTITY,
+                };
+                Ok(DAffine3::from_scale_rotation_translation(sc, ro, tr))
             })
-            .collect(),
+            .collect::<Result<_, String>>()?,
     ))
+}
+
+/// A glTF rotation (x, y, z, w) as a unit quaternion. glTF asks for unit
+/// quaternions, but files carry them only to their writer's precision, and
+/// a longer one would also scale: normalised, for nodes and GPU instances
+/// alike. A zero or non-finite one is an error.
+fn unit_rotation(q: [f32; 4]) -> Result<DQuat, String> {
+    let d = DQuat::from_array(q.map(f64::from));
+    if !(d.is_finite() && d.length() > 0.0) {
+        return Err(format!("rotation {q:?} is not a rotation"));
+    }
+    Ok(d.normalize())
 }
 
 fn check_float(a: &::gltf::Accessor, dims: Dimensions, name: &str) -> Result<(), String> {
@@ -503,4 +503,28 @@ fn check_float(a: &::gltf::Accessor, dims: Dimensions, name: &str) -> Result<(),
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Nodes and GPU instances share this: a long quaternion turns as its
+    /// unit one does, a zero or non-finite one is refused.
+    #[test]
+    fn rotations_are_made_unit() {
+        let h = std::f32::consts::FRAC_1_SQRT_2 * 2.0;
+        let q = unit_rotation([0.0, 0.0, h, h]).unwrap();
+        let p = q * DVec3::X;
+        assert!((p - DVec3::Y).length() < 1e-6, "{p}");
+        assert!((q.length() - 1.0).abs() < 1e-12);
+        for bad in [
+            [0.0; 4],
+            [f32::NAN, 0.0, 0.0, 1.0],
+            [f32::INFINITY, 0.0, 0.0, 1.0],
+        ] {
+            let e = unit_rotation(bad).unwrap_err();
+            assert!(e.contains("is not a rotation"), "{e}");
+        }
+    }
 }

@@ -10,14 +10,6 @@ use linespace::format::Asset;
 use linespace::mesh::{self, TriMesh};
 use linespace::trace::{Hit, Ray, Shadow};
 
-/// Says that a test skipped something, on the test process's standard
-/// error itself: `eprintln!` from a passing test is captured and never
-/// shown, so a skip would look like a pass.
-pub fn skipped(what: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "SKIPPED {what}");
-}
-
 /// Whether a missing requirement may be skipped: not under CI, where it is
 /// a failure naming `what`.
 pub fn may_skip(what: &str) -> bool {
@@ -25,7 +17,7 @@ pub fn may_skip(what: &str) -> bool {
         std::env::var("CI").as_deref() != Ok("true"),
         "CI must have {what}"
     );
-    skipped(&format!("{what}: not found here"));
+    linespace::test_skipped(&format!("{what}: not found here"));
     true
 }
 
