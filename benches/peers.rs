@@ -520,15 +520,24 @@ impl Obvhs {
 // ---------------------------------------------------------------- timing
 
 /// One timed pass of `f` over the rays.
-fn pass(rays: &[Ray], f: &(impl Fn(&Ray) -> bool + Sync), threads: bool) -> Duration {
+fn pass(rays: &[Ray], f: &(impl Fn(&[Ray]) -> usize + Sync), threads: bool) -> Duration {
     let t = Instant::now();
-    let hits = if threads {
-        rays.par_iter().filter(|r| f(r)).count()
+    let hits: usize = if threads {
+        rays.par_chunks(CHUNK).map(f).sum()
     } else {
-        rays.iter().filter(|r| f(r)).count()
+        rays.chunks(CHUNK).map(f).sum()
     };
     std::hint::black_box(hits);
     t.elapsed()
+}
+
+/// Rays a pass hands out at once (to a thread, or to a tracer that takes
+/// several together): a multiple of eight.
+const CHUNK: usize = 64;
+
+/// A per-ray query as a pass over chunks: the rays it says yes to.
+fn each(f: impl Fn(&Ray) -> bool + Sync) -> impl Fn(&[Ray]) -> usize + Sync {
+    move |c: &[Ray]| c.iter().filter(|r| f(r)).count()
 }
 
 /// Mrays/s of ours, Embree and obvhs: a warm-up pass each, then `reps`
@@ -537,9 +546,9 @@ fn pass(rays: &[Ray], f: &(impl Fn(&Ray) -> bool + Sync), threads: bool) -> Dura
 fn rates(
     rays: &[Ray],
     fs: (
-        impl Fn(&Ray) -> bool + Sync,
-        impl Fn(&Ray) -> bool + Sync,
-        impl Fn(&Ray) -> bool + Sync,
+        impl Fn(&[Ray]) -> usize + Sync,
+        impl Fn(&[Ray]) -> usize + Sync,
+        impl Fn(&[Ray]) -> usize + Sync,
     ),
     threads: bool,
     reps: usize,
@@ -816,36 +825,45 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
             diff(&oa, &ea),
             diff(&oa, &ba)
         ));
-        // Rates.
-        for any in [false, true] {
+        // Rates: closest hits one ray at a time and eight together (ours
+        // only; the peers answer the same rays one at a time), any hits.
+        for query in ["closest", "closest, 8 together", "any"] {
             for threads in [false, true] {
-                let [a, e, b] = if any {
-                    rates(
+                let [a, e, b] = match query {
+                    "any" => rates(
                         rs,
                         (
-                            |r: &Ray| ours.any_hit(r).unwrap(),
-                            |r: &Ray| embree.any(r),
-                            |r: &Ray| obvhs.any(r),
+                            each(|r: &Ray| ours.any_hit(r).unwrap()),
+                            each(|r: &Ray| embree.any(r)),
+                            each(|r: &Ray| obvhs.any(r)),
                         ),
                         threads,
                         reps,
-                    )
-                } else {
-                    rates(
+                    ),
+                    _ => rates(
                         rs,
                         (
-                            |r: &Ray| ours.closest_hit(r).unwrap().is_some(),
-                            |r: &Ray| embree.closest(r).is_some(),
-                            |r: &Ray| obvhs.closest(r).is_some(),
+                            |c: &[Ray]| {
+                                if query == "closest" {
+                                    return c
+                                        .iter()
+                                        .filter(|r| ours.closest_hit(r).unwrap().is_some())
+                                        .count();
+                                }
+                                let mut out = Vec::with_capacity(c.len());
+                                ours.closest_hits(c, &mut out);
+                                out.iter().filter(|h| h.as_ref().unwrap().is_some()).count()
+                            },
+                            each(|r: &Ray| embree.closest(r).is_some()),
+                            each(|r: &Ray| obvhs.closest(r).is_some()),
                         ),
                         threads,
                         reps,
-                    )
+                    ),
                 };
                 rays.push(format!(
-                    "| {name} | {kind} ({}) | {} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} |",
+                    "| {name} | {kind} ({}) | {query} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} |",
                     th(rs.len()),
-                    if any { "any" } else { "closest" },
                     if threads { nthreads } else { 1 },
                     a / e,
                     a / b
@@ -895,9 +913,9 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
             let [a, e, b] = rates(
                 &shadow,
                 (
-                    |r: &Ray| approx.occluded(r, mode).unwrap(),
-                    |r: &Ray| embree.any(r),
-                    |r: &Ray| obvhs.any(r),
+                    each(|r: &Ray| approx.occluded(r, mode).unwrap()),
+                    each(|r: &Ray| embree.any(r)),
+                    each(|r: &Ray| obvhs.any(r)),
                 ),
                 threads,
                 reps,

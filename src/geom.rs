@@ -192,62 +192,92 @@ impl Prepared {
                 cols[$i][$k + shift[$i]] - o[$k]
             };
         }
-        // Vertices permuted so the direction's dominant axis is z, then
-        // sheared along it onto the ray's xy plane.
-        let (sx, sy, sz) = (
-            zero.splat_as(self.sx),
-            zero.splat_as(self.sy),
-            zero.splat_as(self.sz),
+        sheared_test(
+            [coord!(0, kx), coord!(1, kx), coord!(2, kx)],
+            [coord!(0, ky), coord!(1, ky), coord!(2, ky)],
+            [coord!(0, kz), coord!(1, kz), coord!(2, kz)],
+            [
+                zero.splat_as(self.sx),
+                zero.splat_as(self.sy),
+                zero.splat_as(self.sz),
+            ],
+            zero.splat_as(tmin),
+            zero.splat_as(tmax),
+        )
+    }
+
+    /// The ray's shear constants `sx`, `sy`, `sz` and axis order
+    /// `(kx, ky, kz)`, for tests that put rays in lanes.
+    pub(crate) fn shear(&self) -> ([f32; 3], (usize, usize, usize)) {
+        ([self.sx, self.sy, self.sz], (self.kx, self.ky, self.kz))
+    }
+}
+
+/// The watertight test's core on lanes: `x`, `y`, `z` hold the three
+/// vertices' coordinates along the ray's axes `kx`, `ky`, `kz`, relative to
+/// its origin, and `s` its shear constants. Rays in lanes (one triangle
+/// against several rays) and triangles in lanes (one ray against several
+/// triangles) compute each lane with the same operations, so both give the
+/// same answers bit for bit.
+#[inline(always)]
+pub(crate) fn sheared_test<V: Lanes>(
+    x: [V; 3],
+    y: [V; 3],
+    z: [V; 3],
+    s: [V; 3],
+    tmin: V,
+    tmax: V,
+) -> LaneHits<V::Array> {
+    let zero = tmin.splat_as(0.0);
+    // Vertices permuted so the direction's dominant axis is z, then
+    // sheared along it onto the ray's xy plane.
+    let [sx, sy, sz] = s;
+    let [az, bz, cz] = z;
+    let ax = x[0] - sx * az;
+    let ay = y[0] - sy * az;
+    let bx = x[1] - sx * bz;
+    let by = y[1] - sy * bz;
+    let cx = x[2] - sx * cz;
+    let cy = y[2] - sy * cz;
+    let mut u = cx * by - cy * bx;
+    let mut vv = ax * cy - ay * cx;
+    let mut w = bx * ay - by * ax;
+    let on_edge = (u.eq(zero) | vv.eq(zero) | w.eq(zero)).bits();
+    if on_edge != 0 {
+        // Fall back to double precision on an exact zero so that the edge
+        // functions' signs are exact (the paper's recommendation).
+        let (ax, ay, bx, by, cx, cy) = (
+            ax.to_array(),
+            ay.to_array(),
+            bx.to_array(),
+            by.to_array(),
+            cx.to_array(),
+            cy.to_array(),
         );
-        let (az, bz, cz) = (coord!(0, kz), coord!(1, kz), coord!(2, kz));
-        let ax = coord!(0, kx) - sx * az;
-        let ay = coord!(0, ky) - sy * az;
-        let bx = coord!(1, kx) - sx * bz;
-        let by = coord!(1, ky) - sy * bz;
-        let cx = coord!(2, kx) - sx * cz;
-        let cy = coord!(2, ky) - sy * cz;
-        let mut u = cx * by - cy * bx;
-        let mut vv = ax * cy - ay * cx;
-        let mut w = bx * ay - by * ax;
-        let on_edge = (u.eq(zero) | vv.eq(zero) | w.eq(zero)).bits();
-        if on_edge != 0 {
-            // Fall back to double precision on an exact zero so that the edge
-            // functions' signs are exact (the paper's recommendation).
-            let (ax, ay, bx, by, cx, cy) = (
-                ax.to_array(),
-                ay.to_array(),
-                bx.to_array(),
-                by.to_array(),
-                cx.to_array(),
-                cy.to_array(),
-            );
-            let (mut uu, mut vvv, mut ww) = (u.to_array(), vv.to_array(), w.to_array());
-            let mut lanes = on_edge;
-            while lanes != 0 {
-                let j = lanes.trailing_zeros() as usize;
-                lanes &= lanes - 1;
-                let d = |x: V::Array| x[j] as f64;
-                let (axd, ayd, bxd, byd, cxd, cyd) = (d(ax), d(ay), d(bx), d(by), d(cx), d(cy));
-                uu[j] = (cxd * byd - cyd * bxd) as f32;
-                vvv[j] = (axd * cyd - ayd * cxd) as f32;
-                ww[j] = (bxd * ayd - byd * axd) as f32;
-            }
-            (u, vv, w) = (zero.new_as(uu), zero.new_as(vvv), zero.new_as(ww));
+        let (mut uu, mut vvv, mut ww) = (u.to_array(), vv.to_array(), w.to_array());
+        let mut lanes = on_edge;
+        while lanes != 0 {
+            let j = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let d = |x: V::Array| x[j] as f64;
+            let (axd, ayd, bxd, byd, cxd, cyd) = (d(ax), d(ay), d(bx), d(by), d(cx), d(cy));
+            uu[j] = (cxd * byd - cyd * bxd) as f32;
+            vvv[j] = (axd * cyd - ayd * cxd) as f32;
+            ww[j] = (bxd * ayd - byd * axd) as f32;
         }
-        let mixed =
-            (u.lt(zero) | vv.lt(zero) | w.lt(zero)) & (u.gt(zero) | vv.gt(zero) | w.gt(zero));
-        let det = u + vv + w;
-        let tt = u * (sz * az) + vv * (sz * bz) + w * (sz * cz);
-        let inv = zero.splat_as(1.0) / det;
-        let t = tt * inv;
-        let hit =
-            (det.ne(zero) & t.ge(zero.splat_as(tmin)) & t.le(zero.splat_as(tmax))).and_not(mixed);
-        LaneHits {
-            hits: hit.bits(),
-            t: t.to_array(),
-            b1: (vv * inv).to_array(),
-            b2: (w * inv).to_array(),
-        }
+        (u, vv, w) = (zero.new_as(uu), zero.new_as(vvv), zero.new_as(ww));
+    }
+    let mixed = (u.lt(zero) | vv.lt(zero) | w.lt(zero)) & (u.gt(zero) | vv.gt(zero) | w.gt(zero));
+    let det = u + vv + w;
+    let tt = u * (sz * az) + vv * (sz * bz) + w * (sz * cz);
+    let inv = zero.splat_as(1.0) / det;
+    let t = tt * inv;
+    let hit = (det.ne(zero) & t.ge(tmin) & t.le(tmax)).and_not(mixed);
+    LaneHits {
+        hits: hit.bits(),
+        t: t.to_array(),
+        b1: (vv * inv).to_array(),
+        b2: (w * inv).to_array(),
     }
 }
 

@@ -235,6 +235,16 @@ mod imp {
             ]
         }
 
+        /// Every lane `x`.
+        ///
+        /// # Safety
+        /// The CPU must run AVX2.
+        #[inline(always)]
+        pub unsafe fn splat(x: f32) -> F8 {
+            // SAFETY: the caller vouches for AVX.
+            F8(unsafe { _mm256_set1_ps(x) })
+        }
+
         /// Every lane `x` (`self` only vouches for AVX).
         #[inline(always)]
         pub fn splat_as(self, x: f32) -> F8 {
@@ -254,6 +264,47 @@ mod imp {
             unsafe { std::mem::transmute::<__m256, [f32; 8]>(self.0) }
         }
 
+        /// Lane-wise minimum and maximum (`minps`, `maxps`: the second
+        /// operand where either is NaN).
+        #[inline(always)]
+        pub fn min(self, o: F8) -> F8 {
+            F8(avx!(_mm256_min_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn max(self, o: F8) -> F8 {
+            F8(avx!(_mm256_max_ps(self.0, o.0)))
+        }
+
+        #[inline(always)]
+        pub fn floor(self) -> F8 {
+            F8(avx!(_mm256_floor_ps(self.0)))
+        }
+
+        /// `a` where `m` is set, else `b`.
+        #[inline(always)]
+        pub fn select(m: M8, a: F8, b: F8) -> F8 {
+            F8(avx!(_mm256_blendv_ps(b.0, a.0, m.0)))
+        }
+
+        /// The smallest lane (`minps`'s NaN rule).
+        #[inline(always)]
+        pub fn min_lane(self) -> f32 {
+            let x = self.min(F8(avx!(_mm256_permute2f128_ps::<1>(self.0, self.0))));
+            let lo = avx!(_mm256_castps256_ps128(x.0));
+            let y = avx!(_mm_min_ps(lo, _mm_movehl_ps(lo, lo)));
+            avx!(_mm_cvtss_f32(_mm_min_ss(y, _mm_shuffle_ps::<1>(y, y))))
+        }
+
+        /// The largest lane (`maxps`'s NaN rule).
+        #[inline(always)]
+        pub fn max_lane(self) -> f32 {
+            let x = self.max(F8(avx!(_mm256_permute2f128_ps::<1>(self.0, self.0))));
+            let lo = avx!(_mm256_castps256_ps128(x.0));
+            let y = avx!(_mm_max_ps(lo, _mm_movehl_ps(lo, lo)));
+            avx!(_mm_cvtss_f32(_mm_max_ss(y, _mm_shuffle_ps::<1>(y, y))))
+        }
+
         // The predicates of the SSE compares: ordered, and `ne` unordered
         // (quiet where SSE's `lt`, `le` signal: the same masks; only the
         // masked invalid-operation flag differs).
@@ -262,6 +313,15 @@ mod imp {
     }
 
     impl M8 {
+        /// The lanes of bits `bits` (bit `j`: lane `j`).
+        #[inline(always)]
+        pub fn from_bits(like: F8, bits: u32) -> M8 {
+            let _ = like;
+            let powers = avx!(_mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128));
+            let set = avx!(_mm256_and_si256(_mm256_set1_epi32(bits as i32), powers));
+            M8(avx!(_mm256_castsi256_ps(_mm256_cmpeq_epi32(set, powers))))
+        }
+
         /// Lane `j` set is bit `j`.
         #[inline(always)]
         pub fn bits(self) -> u32 {

@@ -37,6 +37,9 @@ use crate::lanes::{F4, M4};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
 use crate::solid::SolidShafts;
 
+#[cfg(target_arch = "x86_64")]
+mod packet;
+
 /// Bound on the tracer's position error, as a fraction of the root size.
 pub const LOOKUP_ERROR: f32 = 1.0 / 262_144.0;
 
@@ -617,6 +620,38 @@ impl<'a> Tracer<'a> {
             u,
             v,
         }))
+    }
+
+    /// The closest hits of `rays` in order, as [`Self::closest_hit`]
+    /// answers each, appended to `out`; returns how many were traced
+    /// together. Where the CPU runs x86-64-v3, runs of eight rays that share
+    /// their dominant axis and its sign (neighbouring camera rays) are
+    /// traced as one packet, which shares most of their walk (see `packet`).
+    pub fn closest_hits(
+        &self,
+        rays: &[Ray],
+        out: &mut Vec<Result<Option<Hit>, RayError>>,
+    ) -> usize {
+        let mut together = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.v3 && self.accel != Accel::Brute {
+            let mut chunks = rays.chunks_exact(packet::PACKET);
+            for c in &mut chunks {
+                let c = c.try_into().expect("chunks of PACKET rays");
+                // SAFETY: `v3` is set only where the CPU has `runs_v3`'s features.
+                match unsafe { self.packet_v3(c) } {
+                    Some(hits) => {
+                        out.extend(hits);
+                        together += packet::PACKET;
+                    }
+                    None => out.extend(c.iter().map(|r| self.closest_hit(r))),
+                }
+            }
+            out.extend(chunks.remainder().iter().map(|r| self.closest_hit(r)));
+            return together;
+        }
+        out.extend(rays.iter().map(|r| self.closest_hit(r)));
+        together
     }
 
     pub fn any_hit(&self, ray: &Ray) -> Result<bool, RayError> {

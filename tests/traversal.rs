@@ -83,6 +83,7 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
             (a, t || !placed, any)
         })
         .collect();
+    packets_match_one_by_one(name, asset, &rays);
     let mut failures = Vec::new();
     for ((kind, r), (a, t, any)) in rays.iter().zip(&results) {
         if *a || *t || *any {
@@ -105,6 +106,65 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
         failures[..failures.len().min(10)].join("\n")
     );
     rays.len()
+}
+
+/// The suite's rays grouped by dominant axis and its sign (so that runs of
+/// eight make packets: incoherent ones, which stress the packet walk's
+/// bounds), then six camera views (coherent ones), traced eight at a time,
+/// answer as one by one, bit for bit, with line spaces and the tree alone.
+fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
+    let key = |r: &Ray| {
+        let a = r.dir.abs();
+        let k = if a.x >= a.y && a.x >= a.z {
+            0
+        } else if a.y >= a.z {
+            1
+        } else {
+            2
+        };
+        (k, r.dir[k] < 0.0)
+    };
+    let mut rays: Vec<Ray> = suite.iter().map(|(_, r)| *r).collect();
+    rays.sort_by_key(key);
+    let h = asset.header;
+    let (lo, hi) = (Vec3::from(h.bounds_min), Vec3::from(h.bounds_max));
+    rays.extend(linespace::probe::six_views(lo, hi, 96, 64));
+    let bits = |h: &Option<linespace::trace::Hit>| {
+        h.map(|h| (h.t.to_bits(), h.prim, h.u.to_bits(), h.v.to_bits()))
+    };
+    for accel in [Accel::LineSpace, Accel::Tree] {
+        let t = Tracer::new(asset.view(), accel);
+        let chunks: Vec<(usize, usize)> = rays
+            .par_chunks(256)
+            .enumerate()
+            .map(|(c, rs)| {
+                let mut out = Vec::new();
+                let together = t.closest_hits(rs, &mut out);
+                for (i, (r, got)) in rs.iter().zip(&out).enumerate() {
+                    let want = t.closest_hit(r).unwrap();
+                    assert_eq!(
+                        bits(got.as_ref().unwrap()),
+                        bits(&want),
+                        "{name} {accel:?}: ray {}: {r:?}: eight together",
+                        c * 256 + i
+                    );
+                }
+                (together, rs.len())
+            })
+            .collect();
+        let together: usize = chunks.iter().map(|c| c.0).sum();
+        eprintln!(
+            "{name} {accel:?}: {together} of {} rays traced eight together",
+            rays.len()
+        );
+        if linespace::trace::walk_isa() == "x86-64-v3" {
+            assert!(
+                together * 2 > rays.len(),
+                "{name}: only {together} of {} rays made packets",
+                rays.len()
+            );
+        }
+    }
 }
 
 #[test]

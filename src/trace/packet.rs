@@ -1,0 +1,377 @@
+//! Closest hits of eight rays traced together (x86-64-v3 only).
+//!
+//! Rays that share their dominant axis and its sign walk each node slice by
+//! slice along that axis: a slice's cells that any ray's segment may cross
+//! (a rectangle, widened past the position error) are visited once for all
+//! of them, and a leaf's triangles are tested one at a time against every
+//! ray that may cross the leaf, the rays in lanes. Each ray keeps the
+//! closest of the hits it was tested for, with the single-ray test's
+//! arithmetic (`geom::sheared_test`) and tie rule, and it is tested against
+//! every triangle of every cell its segment crosses, so its answer is the
+//! single-ray walk's, bit for bit. A ray stops taking part once its closest
+//! hit lies before the slice it would enter.
+
+use crate::geom::sheared_test;
+use crate::lanes::{F8, M8};
+
+use super::{eight::Eight, setup, Hit, Ray, RayError, Tracer, MAIL_SLOTS};
+
+/// Rays per packet.
+pub(super) const PACKET: usize = 8;
+
+type L8 = [f32; PACKET];
+
+/// A packet's rays, per lane, in the tracer's internal units, with
+/// positions relative to the root's low corner.
+struct Packet {
+    /// Origins: absolute for the triangle tests, `o` relative to the root.
+    org: [L8; 3],
+    o: [L8; 3],
+    d: [L8; 3],
+    inv: [L8; 3],
+    shear: [L8; 3],
+    /// The axis order shared by every ray (`kz`: the dominant axis).
+    axes: (usize, usize, usize),
+    /// Along `kz`: whether the rays move towards +axis.
+    pos: bool,
+    /// The closest hit so far (`prim == u32::MAX`: none, and `t` is the
+    /// ray's `tmax`).
+    t: L8,
+    prim: [u32; PACKET],
+    u: L8,
+    v: L8,
+    tmin: L8,
+    /// Position error bound (absolute, relative coordinates).
+    eps: f32,
+}
+
+/// Which lanes tested which triangle, one slot per `prim mod MAIL_SLOTS`.
+struct PacketMail {
+    ids: [u32; MAIL_SLOTS],
+    lanes: [u32; MAIL_SLOTS],
+}
+
+impl Tracer<'_> {
+    /// The closest hits of eight rays, as [`Tracer::closest_hit`] answers
+    /// each, or `None` where they do not make a packet: a ray is refused,
+    /// the rays' dominant axes or its signs differ, or an origin lies far
+    /// from the root.
+    ///
+    /// # Safety
+    /// The CPU must have `runs_v3`'s features.
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
+    #[inline(never)]
+    pub(super) unsafe fn packet_v3(
+        &self,
+        rays: &[Ray; PACKET],
+    ) -> Option<[Result<Option<Hit>, RayError>; PACKET]> {
+        // SAFETY: this function runs only where the CPU has these features.
+        let eight = unsafe { Eight::new() };
+        let rmin = self.root_min.as_dvec3();
+        let mut pk = Packet {
+            org: [[0.0; PACKET]; 3],
+            o: [[0.0; PACKET]; 3],
+            d: [[0.0; PACKET]; 3],
+            inv: [[0.0; PACKET]; 3],
+            shear: [[0.0; PACKET]; 3],
+            axes: (0, 0, 0),
+            pos: false,
+            t: [0.0; PACKET],
+            prim: [u32::MAX; PACKET],
+            u: [0.0; PACKET],
+            v: [0.0; PACKET],
+            tmin: [0.0; PACKET],
+            eps: 0.0,
+        };
+        let mut t_scale = [0.0f64; PACKET];
+        let mut far = 0.0f32;
+        for (j, ray) in rays.iter().enumerate() {
+            let s = setup(ray).ok()?;
+            let (shear, axes) = s.pr.shear();
+            if j == 0 {
+                pk.axes = axes;
+                pk.pos = s.pr.dir[axes.2] > 0.0;
+            } else if axes != pk.axes {
+                return None;
+            }
+            pk.t[j] = s.tmax;
+            pk.tmin[j] = s.tmin;
+            t_scale[j] = s.pr.t_scale;
+            let o = (s.pr.origin.as_dvec3() - rmin).as_vec3();
+            for k in 0..3 {
+                let dk = s.pr.dir[k];
+                pk.o[k][j] = o[k];
+                pk.org[k][j] = s.pr.origin[k];
+                pk.d[k][j] = dk;
+                let dk = if dk.abs() < super::TINY {
+                    super::TINY.copysign(dk)
+                } else {
+                    dk
+                };
+                pk.inv[k][j] = 1.0 / dk;
+                pk.shear[k][j] = shear[k];
+                far = far.max(o[k].abs());
+            }
+        }
+        let size = self.root_size;
+        if far > 64.0 * size {
+            return None;
+        }
+        // Positions carry a few ulps of the largest coordinate involved.
+        pk.eps = (far + 2.0 * size) * (1.0 / 262_144.0);
+        // The segments inside the mesh's bounds (widened).
+        let (lo, hi) = (
+            (self.clip_min.as_dvec3() - rmin).as_vec3() - pk.eps,
+            (self.clip_max.as_dvec3() - rmin).as_vec3() + pk.eps,
+        );
+        let mut t0 = pk.tmin;
+        let mut t1 = pk.t;
+        for k in 0..3 {
+            for j in 0..PACKET {
+                let a = (lo[k] - pk.o[k][j]) * pk.inv[k][j];
+                let b = (hi[k] - pk.o[k][j]) * pk.inv[k][j];
+                t0[j] = t0[j].max(a.min(b));
+                t1[j] = t1[j].min(a.max(b));
+            }
+        }
+        let mut lanes = 0u32;
+        for j in 0..PACKET {
+            if t0[j] <= t1[j] {
+                lanes |= 1 << j;
+            }
+        }
+        if lanes != 0 {
+            let mut mail = PacketMail {
+                ids: [u32::MAX; MAIL_SLOTS],
+                lanes: [0; MAIL_SLOTS],
+            };
+            // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+            let z8 = unsafe { F8::splat(0.0) };
+            let lanes = M8::from_bits(z8, lanes);
+            let (t0, t1) = (z8.new_as(t0), z8.new_as(t1));
+            // SAFETY: as this function's.
+            unsafe { self.packet_node(&mut pk, &mut mail, 0, 0, [0.0; 3], t0, t1, lanes, eight) };
+        }
+        Some(std::array::from_fn(|j| {
+            Ok((pk.prim[j] != u32::MAX).then(|| Hit {
+                t: (f64::from(pk.t[j]) * t_scale[j]) as f32,
+                prim: pk.prim[j],
+                u: pk.u[j],
+                v: pk.v[j],
+            }))
+        }))
+    }
+
+    /// Visits the cells of `node` (level `level`, low corner `lo`) that the
+    /// rays of `lanes` may cross within `[t0, t1]`, slice by slice.
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn packet_node(
+        &self,
+        pk: &mut Packet,
+        mail: &mut PacketMail,
+        level: usize,
+        node: u32,
+        lo: [f32; 3],
+        t0: F8,
+        t1: F8,
+        lanes: M8,
+        eight: Eight,
+    ) {
+        let z8 = t0.splat_as(0.0);
+        let n = self.n as i32;
+        let nf = self.n as f32;
+        let last = z8.splat_as(nf - 1.0);
+        let cell = self.root_size / nf.powi(level as i32 + 1);
+        let inv_cell = z8.splat_as(1.0 / cell);
+        let (ka, kb, k) = pk.axes;
+        let eps = z8.splat_as(pk.eps);
+        let (ok, dk, ik) = (z8.new_as(pk.o[k]), z8.new_as(pk.d[k]), z8.new_as(pk.inv[k]));
+        let (oa, da) = (z8.new_as(pk.o[ka]), z8.new_as(pk.d[ka]));
+        let (ob, db) = (z8.new_as(pk.o[kb]), z8.new_as(pk.d[kb]));
+        let (la, lb) = (z8.splat_as(lo[ka]), z8.splat_as(lo[kb]));
+        let cells = |x: F8, l: F8| ((x - l) * inv_cell).floor();
+        // How a cell's index `x + n·(y + n·z)` grows along each axis.
+        let stride = |axis: usize| [1, n, n * n][axis];
+        let (sk, sa, sb) = (stride(k), stride(ka), stride(kb));
+        // The slices the segments may touch.
+        let (a, b) = (ok + t0 * dk, ok + t1 * dk);
+        let lk = z8.splat_as(lo[k]);
+        let (big, small) = (z8.splat_as(f32::INFINITY), z8.splat_as(f32::NEG_INFINITY));
+        let s0 = F8::select(lanes, cells(a.min(b) - eps, lk), big);
+        let s1 = F8::select(lanes, cells(a.max(b) + eps, lk), small);
+        let (s_lo, s_hi) = (s0.min_lane(), s1.max_lane());
+        let (s_lo, s_hi) = (s_lo.max(0.0), s_hi.min(nf - 1.0));
+        if !(s_lo <= s_hi) {
+            return;
+        }
+        let (s_lo, s_hi) = (s_lo as i32, s_hi as i32);
+        for step in 0..=(s_hi - s_lo) {
+            let best = z8.new_as(pk.t);
+            let s = if pk.pos { s_lo + step } else { s_hi - step };
+            // The slice's planes, widened, and each ray's part of it.
+            let p0 = z8.splat_as(lo[k] + s as f32 * cell) - eps;
+            let p1 = z8.splat_as(lo[k] + (s + 1) as f32 * cell) + eps;
+            let (a, b) = ((p0 - ok) * ik, (p1 - ok) * ik);
+            let (a, b) = if pk.pos { (a, b) } else { (b, a) };
+            let (ta, tb) = (a.max(t0), b.min(t1));
+            let done = (ta.gt(best) & lanes).bits();
+            if done == lanes.bits() {
+                return;
+            }
+            let (xa, ya) = (oa + ta * da, oa + tb * da);
+            let (xb, yb) = (ob + ta * db, ob + tb * db);
+            let a0 = cells(xa.min(ya) - eps, la);
+            let a1 = cells(xa.max(ya) + eps, la);
+            let b0 = cells(xb.min(yb) - eps, lb);
+            let b1 = cells(xb.max(yb) + eps, lb);
+            let here =
+                lanes & ta.le(tb) & ta.le(best) & a1.ge(z8) & a0.le(last) & b1.ge(z8) & b0.le(last);
+            if here.bits() == 0 {
+                continue;
+            }
+            let (a0, a1) = (a0.max(z8), a1.min(last));
+            let (b0, b1) = (b0.max(z8), b1.min(last));
+            let (ra0, ra1) = (
+                F8::select(here, a0, big).min_lane(),
+                F8::select(here, a1, small).max_lane(),
+            );
+            let (rb0, rb1) = (
+                F8::select(here, b0, big).min_lane(),
+                F8::select(here, b1, small).max_lane(),
+            );
+            for cb in rb0 as i32..=rb1 as i32 {
+                let cbf = z8.splat_as(cb as f32);
+                let row = here & b0.le(cbf) & cbf.le(b1);
+                for ca in ra0 as i32..=ra1 as i32 {
+                    let caf = z8.splat_as(ca as f32);
+                    let cell_lanes = row & a0.le(caf) & caf.le(a1);
+                    if cell_lanes.bits() == 0 {
+                        continue;
+                    }
+                    let lin = (s * sk + ca * sa + cb * sb) as usize;
+                    let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
+                    let bit = 1u32 << (lin & 31);
+                    if word.bits & bit == 0 {
+                        continue;
+                    }
+                    let child = self.view.children[node as usize]
+                        + word.rank
+                        + (word.bits & (bit - 1)).count_ones();
+                    if level + 1 == self.depth {
+                        // SAFETY: as this function's.
+                        unsafe {
+                            self.packet_leaf(pk, mail, child as usize, cell_lanes.bits(), eight)
+                        };
+                    } else {
+                        let mut clo = lo;
+                        clo[k] += s as f32 * cell;
+                        clo[ka] += ca as f32 * cell;
+                        clo[kb] += cb as f32 * cell;
+                        // SAFETY: as this function's.
+                        unsafe {
+                            self.packet_node(
+                                pk,
+                                mail,
+                                level + 1,
+                                child,
+                                clo,
+                                ta,
+                                tb,
+                                cell_lanes,
+                                eight,
+                            )
+                        };
+                    }
+                }
+            }
+        }
+    }
+
+    /// Tests a leaf's triangles against the rays of `lanes`.
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
+    #[inline(never)]
+    unsafe fn packet_leaf(
+        &self,
+        pk: &mut Packet,
+        mail: &mut PacketMail,
+        leaf: usize,
+        lanes: u32,
+        eight: Eight,
+    ) {
+        let v = &self.view;
+        let (a, b) = (
+            v.leaf_offsets[leaf] as usize,
+            v.leaf_offsets[leaf + 1] as usize,
+        );
+        let list = &v.leaf_tris[a..b];
+        if self.prefetch {
+            super::prefetch_triangles(v.triangles, list);
+        }
+        let _ = eight;
+        // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+        let z8 = unsafe { F8::splat(0.0) };
+        let (kx, ky, kz) = pk.axes;
+        let o = [
+            z8.new_as(pk.org[kx]),
+            z8.new_as(pk.org[ky]),
+            z8.new_as(pk.org[kz]),
+        ];
+        let shear = pk.shear.map(|s| z8.new_as(s));
+        let tmin = z8.new_as(pk.tmin);
+        // The closest hits' `t` stay in a register: stored lane by lane,
+        // each test's load of them would wait for the stores.
+        let mut best = z8.new_as(pk.t);
+        for &prim in list {
+            let slot = prim as usize & (MAIL_SLOTS - 1);
+            let test = if mail.ids[slot] == prim {
+                let t = lanes & !mail.lanes[slot];
+                mail.lanes[slot] |= lanes;
+                t
+            } else {
+                mail.ids[slot] = prim;
+                mail.lanes[slot] = lanes;
+                lanes
+            };
+            if test == 0 {
+                continue;
+            }
+            let tri = &v.triangles[prim as usize];
+            // Relative to each ray's origin, as in the single-ray test.
+            let rel = |i: usize, axis: usize, o: F8| z8.splat_as(tri[3 * i + axis]) - o;
+            let h = sheared_test(
+                [rel(0, kx, o[0]), rel(1, kx, o[0]), rel(2, kx, o[0])],
+                [rel(0, ky, o[1]), rel(1, ky, o[1]), rel(2, ky, o[1])],
+                [rel(0, kz, o[2]), rel(1, kz, o[2]), rel(2, kz, o[2])],
+                shear,
+                tmin,
+                best,
+            );
+            let hits = h.hits & test;
+            if hits == 0 {
+                continue;
+            }
+            // Nearer hits win, and at equal `t` (a hit is never beyond
+            // `best`) the lower index.
+            let t = z8.new_as(h.t);
+            let mut take = hits & t.lt(best).bits();
+            let mut tied = hits & !take;
+            while tied != 0 {
+                let j = tied.trailing_zeros() as usize;
+                tied &= tied - 1;
+                if prim < pk.prim[j] {
+                    take |= 1 << j;
+                }
+            }
+            best = F8::select(M8::from_bits(z8, take), t, best);
+            while take != 0 {
+                let j = take.trailing_zeros() as usize;
+                take &= take - 1;
+                pk.prim[j] = prim;
+                pk.u[j] = h.b1[j];
+                pk.v[j] = h.b2[j];
+            }
+        }
+        pk.t = best.to_array();
+    }
+}
