@@ -825,15 +825,22 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
             diff(&oa, &ea),
             diff(&oa, &ba)
         ));
-        // Rates: closest hits one ray at a time and eight together (ours
-        // only; the peers answer the same rays one at a time), any hits.
-        for query in ["closest", "closest, 8 together", "any"] {
+        // Rates, one ray at a time and eight together (ours only; the
+        // peers answer the same rays one at a time in both rows).
+        for query in ["closest", "closest, 8 together", "any", "any, 8 together"] {
             for threads in [false, true] {
                 let [a, e, b] = match query {
-                    "any" => rates(
+                    "any" | "any, 8 together" => rates(
                         rs,
                         (
-                            each(|r: &Ray| ours.any_hit(r).unwrap()),
+                            |c: &[Ray]| {
+                                if query == "any" {
+                                    return c.iter().filter(|r| ours.any_hit(r).unwrap()).count();
+                                }
+                                let mut out = Vec::with_capacity(c.len());
+                                ours.any_hits(c, &mut out);
+                                out.iter().filter(|h| *h.as_ref().unwrap()).count()
+                            },
                             each(|r: &Ray| embree.any(r)),
                             each(|r: &Ray| obvhs.any(r)),
                         ),

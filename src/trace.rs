@@ -632,6 +632,26 @@ impl<'a> Tracer<'a> {
         rays: &[Ray],
         out: &mut Vec<Result<Option<Hit>, RayError>>,
     ) -> usize {
+        self.in_packets::<false, _>(rays, out, |r| self.closest_hit(r), |h| Ok(h))
+    }
+
+    /// Exact any hits of `rays` in order, as [`Self::any_hit`] answers
+    /// each, appended to `out`, traced eight together as
+    /// [`Self::closest_hits`] does (shadow rays from neighbouring pixels to
+    /// one light make packets).
+    pub fn any_hits(&self, rays: &[Ray], out: &mut Vec<Result<bool, RayError>>) -> usize {
+        self.in_packets::<true, _>(rays, out, |r| self.any_hit(r), |h| Ok(h.is_some()))
+    }
+
+    /// Runs of eight `rays` as packets where they make one, else `one` by
+    /// one; a packet's hits become answers by `answer`.
+    fn in_packets<const ANY: bool, A>(
+        &self,
+        rays: &[Ray],
+        out: &mut Vec<A>,
+        one: impl Fn(&Ray) -> A,
+        answer: impl Fn(Option<Hit>) -> A,
+    ) -> usize {
         let mut together = 0;
         #[cfg(target_arch = "x86_64")]
         if self.v3 && self.accel != Accel::Brute {
@@ -639,18 +659,19 @@ impl<'a> Tracer<'a> {
             for c in &mut chunks {
                 let c = c.try_into().expect("chunks of PACKET rays");
                 // SAFETY: `v3` is set only where the CPU has `runs_v3`'s features.
-                match unsafe { self.packet_v3(c) } {
+                match unsafe { self.packet_v3::<ANY>(c) } {
                     Some(hits) => {
-                        out.extend(hits);
+                        out.extend(hits.map(&answer));
                         together += packet::PACKET;
                     }
-                    None => out.extend(c.iter().map(|r| self.closest_hit(r))),
+                    None => out.extend(c.iter().map(&one)),
                 }
             }
-            out.extend(chunks.remainder().iter().map(|r| self.closest_hit(r)));
+            out.extend(chunks.remainder().iter().map(&one));
             return together;
         }
-        out.extend(rays.iter().map(|r| self.closest_hit(r)));
+        out.extend(rays.iter().map(one));
+        let _ = answer;
         together
     }
 

@@ -111,7 +111,8 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
 /// The suite's rays grouped by dominant axis and its sign (so that runs of
 /// eight make packets: incoherent ones, which stress the packet walk's
 /// bounds), then six camera views (coherent ones), traced eight at a time,
-/// answer as one by one, bit for bit, with line spaces and the tree alone.
+/// answer as one by one (closest hits bit for bit, and any hits), with line
+/// spaces and the tree alone.
 fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
     let key = |r: &Ray| {
         let a = r.dir.abs();
@@ -138,15 +139,23 @@ fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
             .par_chunks(256)
             .enumerate()
             .map(|(c, rs)| {
-                let mut out = Vec::new();
-                let together = t.closest_hits(rs, &mut out);
-                for (i, (r, got)) in rs.iter().zip(&out).enumerate() {
+                let (mut closest, mut any) = (Vec::new(), Vec::new());
+                let together = t.closest_hits(rs, &mut closest);
+                assert_eq!(t.any_hits(rs, &mut any), together);
+                for (i, r) in rs.iter().enumerate() {
                     let want = t.closest_hit(r).unwrap();
+                    let at = || format!("{name} {accel:?}: ray {}: {r:?}", c * 256 + i);
                     assert_eq!(
-                        bits(got.as_ref().unwrap()),
+                        bits(closest[i].as_ref().unwrap()),
                         bits(&want),
-                        "{name} {accel:?}: ray {}: {r:?}: eight together",
-                        c * 256 + i
+                        "{}: closest, eight together",
+                        at()
+                    );
+                    assert_eq!(
+                        *any[i].as_ref().unwrap(),
+                        t.any_hit(r).unwrap(),
+                        "{}: any, eight together",
+                        at()
                     );
                 }
                 (together, rs.len())

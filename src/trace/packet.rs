@@ -14,7 +14,7 @@
 use crate::geom::sheared_test;
 use crate::lanes::{F8, M8};
 
-use super::{eight::Eight, setup, Hit, Ray, RayError, Tracer, MAIL_SLOTS};
+use super::{eight::Eight, setup, Hit, Ray, Tracer, MAIL_SLOTS};
 
 /// Rays per packet.
 pub(super) const PACKET: usize = 8;
@@ -61,10 +61,10 @@ impl Tracer<'_> {
     /// The CPU must have `runs_v3`'s features.
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
-    pub(super) unsafe fn packet_v3(
+    pub(super) unsafe fn packet_v3<const ANY: bool>(
         &self,
         rays: &[Ray; PACKET],
-    ) -> Option<[Result<Option<Hit>, RayError>; PACKET]> {
+    ) -> Option<[Option<Hit>; PACKET]> {
         // SAFETY: this function runs only where the CPU has these features.
         let eight = unsafe { Eight::new() };
         let rmin = self.root_min.as_dvec3();
@@ -150,15 +150,17 @@ impl Tracer<'_> {
             let lanes = M8::from_bits(z8, lanes);
             let (t0, t1) = (z8.new_as(t0), z8.new_as(t1));
             // SAFETY: as this function's.
-            unsafe { self.packet_node(&mut pk, &mut mail, 0, 0, [0.0; 3], t0, t1, lanes, eight) };
+            unsafe {
+                self.packet_node::<ANY>(&mut pk, &mut mail, 0, 0, [0.0; 3], t0, t1, lanes, eight)
+            };
         }
         Some(std::array::from_fn(|j| {
-            Ok((pk.prim[j] != u32::MAX).then(|| Hit {
+            (pk.prim[j] != u32::MAX).then(|| Hit {
                 t: (f64::from(pk.t[j]) * t_scale[j]) as f32,
                 prim: pk.prim[j],
                 u: pk.u[j],
                 v: pk.v[j],
-            }))
+            })
         }))
     }
 
@@ -166,7 +168,7 @@ impl Tracer<'_> {
     /// rays of `lanes` may cross within `[t0, t1]`, slice by slice.
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn packet_node(
+    unsafe fn packet_node<const ANY: bool>(
         &self,
         pk: &mut Packet,
         mail: &mut PacketMail,
@@ -208,15 +210,28 @@ impl Tracer<'_> {
         let (s_lo, s_hi) = (s_lo as i32, s_hi as i32);
         for step in 0..=(s_hi - s_lo) {
             let best = z8.new_as(pk.t);
-            let s = if pk.pos { s_lo + step } else { s_hi - step };
+            // Any hits walk back to front: a shadow ray's segment ends at
+            // the light, and from there the first filled cells usually
+            // hold the occluder rather than the surface the ray leaves.
+            let s = if pk.pos != ANY {
+                s_lo + step
+            } else {
+                s_hi - step
+            };
             // The slice's planes, widened, and each ray's part of it.
             let p0 = z8.splat_as(lo[k] + s as f32 * cell) - eps;
             let p1 = z8.splat_as(lo[k] + (s + 1) as f32 * cell) + eps;
             let (a, b) = ((p0 - ok) * ik, (p1 - ok) * ik);
             let (a, b) = if pk.pos { (a, b) } else { (b, a) };
             let (ta, tb) = (a.max(t0), b.min(t1));
-            let done = (ta.gt(best) & lanes).bits();
-            if done == lanes.bits() {
+            // A closest hit before the slice ends a ray's part (front to
+            // back); an any hit ends it wherever it lies.
+            let done = if ANY {
+                best.eq(z8.splat_as(f32::NEG_INFINITY))
+            } else {
+                ta.gt(best)
+            };
+            if (done & lanes).bits() == lanes.bits() {
                 return;
             }
             let (xa, ya) = (oa + ta * da, oa + tb * da);
@@ -261,7 +276,13 @@ impl Tracer<'_> {
                     if level + 1 == self.depth {
                         // SAFETY: as this function's.
                         unsafe {
-                            self.packet_leaf(pk, mail, child as usize, cell_lanes.bits(), eight)
+                            self.packet_leaf::<ANY>(
+                                pk,
+                                mail,
+                                child as usize,
+                                cell_lanes.bits(),
+                                eight,
+                            )
                         };
                     } else {
                         let mut clo = lo;
@@ -270,7 +291,7 @@ impl Tracer<'_> {
                         clo[kb] += cb as f32 * cell;
                         // SAFETY: as this function's.
                         unsafe {
-                            self.packet_node(
+                            self.packet_node::<ANY>(
                                 pk,
                                 mail,
                                 level + 1,
@@ -291,7 +312,7 @@ impl Tracer<'_> {
     /// Tests a leaf's triangles against the rays of `lanes`.
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
-    unsafe fn packet_leaf(
+    unsafe fn packet_leaf<const ANY: bool>(
         &self,
         pk: &mut Packet,
         mail: &mut PacketMail,
@@ -349,6 +370,20 @@ impl Tracer<'_> {
             );
             let hits = h.hits & test;
             if hits == 0 {
+                continue;
+            }
+            if ANY {
+                // Done: no hit passes a `t` below every interval.
+                best = F8::select(
+                    M8::from_bits(z8, hits),
+                    z8.splat_as(f32::NEG_INFINITY),
+                    best,
+                );
+                let mut hits = hits;
+                while hits != 0 {
+                    pk.prim[hits.trailing_zeros() as usize] = prim;
+                    hits &= hits - 1;
+                }
                 continue;
             }
             // Nearer hits win, and at equal `t` (a hit is never beyond
