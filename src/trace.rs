@@ -632,7 +632,7 @@ impl<'a> Tracer<'a> {
         rays: &[Ray],
         out: &mut Vec<Result<Option<Hit>, RayError>>,
     ) -> usize {
-        self.in_packets::<false, _>(rays, out, |r| self.closest_hit(r), |h| Ok(h))
+        self.in_packets::<false, _>(rays, out, |r| self.closest_hit(r), Ok)
     }
 
     /// Exact any hits of `rays` in order, as [`Self::any_hit`] answers
