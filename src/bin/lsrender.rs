@@ -751,19 +751,21 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         if let Some(device) = gpu_device(args.backend, mode)? {
             return gpu_rays(device, &world, stdin, &mut out, any_hit, [0.0; 3], true);
         }
-        cpu_rays(stdin, &mut out, [0.0; 3], |ray| {
-            Ok(if any_hit {
-                Answer::Any(world.occluded(
-                    ray.origin,
-                    ray.dir,
-                    ray.tmin,
-                    ray.tmax,
-                    Shadow::Exact,
-                )?)
-            } else {
-                let hit = world.closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)?;
-                Answer::Closest(hit.map(|h| (h.t, Some(h.instance), h.prim, h.u, h.v)))
-            })
+        cpu_rays(stdin, &mut out, [0.0; 3], |rays, answers| {
+            answers.extend(rays.iter().map(|ray| {
+                Ok(if any_hit {
+                    Answer::Any(world.occluded(
+                        ray.origin,
+                        ray.dir,
+                        ray.tmin,
+                        ray.tmax,
+                        Shadow::Exact,
+                    )?)
+                } else {
+                    let hit = world.closest_hit(ray.origin, ray.dir, ray.tmin, ray.tmax)?;
+                    Answer::Closest(hit.map(|h| (h.t, Some(h.instance), h.prim, h.u, h.v)))
+                })
+            }))
         })?;
     } else {
         let asset = Asset::open(target)?;
@@ -788,13 +790,21 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             AccelArg::Global => bail!("--accel global applies to scenes, not a single asset"),
         };
         let tracer = Tracer::new(view, accel);
-        cpu_rays(stdin, &mut out, offset, |ray| {
-            Ok(if any_hit {
-                Answer::Any(tracer.any_hit(ray)?)
+        // Neighbouring rays (a camera's, or shadow rays to one light) are
+        // traced eight together where they allow it.
+        let (mut closest, mut any) = (Vec::new(), Vec::new());
+        cpu_rays(stdin, &mut out, offset, |rays, answers| {
+            if any_hit {
+                any.clear();
+                tracer.any_hits(rays, &mut any);
+                answers.extend(any.drain(..).map(|a| a.map(Answer::Any)));
             } else {
-                let hit = tracer.closest_hit(ray)?;
-                Answer::Closest(hit.map(|h| (h.t, None, h.prim, h.u, h.v)))
-            })
+                closest.clear();
+                tracer.closest_hits(rays, &mut closest);
+                answers.extend(closest.drain(..).map(|h| {
+                    h.map(|h| Answer::Closest(h.map(|h| (h.t, None, h.prim, h.u, h.v))))
+                }));
+            }
         })?;
     }
     out.flush()?;
@@ -807,26 +817,53 @@ enum Answer {
     Closest(Option<(f32, Option<u32>, u32, f32, f32)>),
 }
 
-/// Ray queries on the CPU, each answered as it is read (and the answers
-/// flushed whenever the input has nothing more ready), up to the first bad
-/// line, then that line's error. `offset` is subtracted from origins.
+/// Rays the CPU answers together: enough for packets of eight, and few
+/// enough that answers follow their input closely.
+const CPU_BATCH: usize = 64;
+
+/// Ray queries on the CPU, answered in batches of at most [`CPU_BATCH`] as
+/// they are read (and whatever is read whenever the input has nothing more
+/// ready, the answers then flushed), up to the first bad line, then that
+/// line's error. `answer` appends one answer per ray of its batch. `offset`
+/// is subtracted from origins.
 fn cpu_rays<W: Write>(
     stdin: impl BufRead,
     out: &mut W,
     offset: [f64; 3],
-    mut answer: impl FnMut(&Ray) -> Result<Answer, RayError>,
+    mut answer: impl FnMut(&[Ray], &mut Vec<Result<Answer, RayError>>),
 ) -> Result<()> {
-    for_each_ray(stdin, offset, |input| {
-        let (lineno, ray) = match input {
-            Input::Idle => return Ok(out.flush()?),
-            Input::Ray(lineno, ray) => (lineno, ray),
-        };
-        match answer(&ray).map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))? {
-            Answer::Any(hit) => write_any(out, hit)?,
-            Answer::Closest(hit) => write_closest(out, hit)?,
+    let (mut lines, mut rays, mut answers) = (Vec::new(), Vec::new(), Vec::new());
+    let mut flush = |lines: &mut Vec<usize>, rays: &mut Vec<Ray>, out: &mut W| -> Result<()> {
+        answers.clear();
+        answer(rays, &mut answers);
+        for (lineno, a) in lines.drain(..).zip(answers.drain(..)) {
+            match a.map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))? {
+                Answer::Any(hit) => write_any(out, hit)?,
+                Answer::Closest(hit) => write_closest(out, hit)?,
+            }
+        }
+        rays.clear();
+        Ok(())
+    };
+    let read = for_each_ray(stdin, offset, |input| {
+        match input {
+            Input::Idle => {
+                flush(&mut lines, &mut rays, out)?;
+                out.flush()?;
+            }
+            Input::Ray(lineno, ray) => {
+                lines.push(lineno);
+                rays.push(ray);
+                if rays.len() == CPU_BATCH {
+                    flush(&mut lines, &mut rays, out)?;
+                }
+            }
         }
         Ok(())
-    })
+    });
+    // The rays before a bad line are answered first (or fail first).
+    flush(&mut lines, &mut rays, out)?;
+    read
 }
 
 /// An any-hit answer line: `hit` or `miss`.
