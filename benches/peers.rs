@@ -8,7 +8,11 @@
 //! `-- --scene sponza` for the scenes named only, `-- --peers-high` to
 //! build the peers at their highest quality (Embree's high build quality,
 //! obvhs's `very_slow_build`) for every table but the first frame's.
-//! Every ratio compares numbers measured in this run on this machine.
+//! Our rows "8 together" trace runs of eight neighbouring rays as one
+//! packet (`Tracer::closest_hits`, `any_hits`); the peers answer the same
+//! rays one at a time in every row (Embree's own packet calls,
+//! `rtcIntersect4/8/16`, are not used). Every ratio compares numbers
+//! measured in this run on this machine.
 //!
 //! Triangles: the baked asset's triangles in its local frame, degenerate ones
 //! left out (they never hit); Embree gets them indexed (the mesh's vertices
@@ -623,20 +627,29 @@ fn compare_closest(ours: &[Option<(u32, f32)>], theirs: &[Option<(u32, f32)>]) -
 const FRAME_W: u32 = 640;
 const FRAME_H: u32 = 480;
 
-/// One frame: closest hits of the camera rays, one shadow ray per hit.
-/// Returns (hits, shadowed).
+/// One frame: closest hits of the camera rays, one shadow ray per hit, a
+/// chunk of rays at a time (ours traces them eight together). Returns
+/// (hits, shadowed).
 fn frame(
     f: &Frame,
-    closest: impl Fn(&Ray) -> Option<f32> + Sync,
-    any: impl Fn(&Ray) -> bool + Sync,
+    closest: impl Fn(&[Ray]) -> Vec<Option<f32>> + Sync,
+    any: impl Fn(&[Ray]) -> Vec<bool> + Sync,
 ) -> (usize, usize) {
     let cam = f.camera_rays(FRAME_W, FRAME_H);
-    cam.par_iter()
-        .map(|r| match closest(r) {
-            Some(t) => (1, any(&f.shadow_ray(r, t)) as usize),
-            None => (0, 0),
+    cam.par_chunks(CHUNK)
+        .map(|c| {
+            let shadow: Vec<Ray> = (c.iter().zip(closest(c)))
+                .filter_map(|(r, t)| Some(f.shadow_ray(r, t?)))
+                .collect();
+            let blocked = any(&shadow).into_iter().filter(|&b| b).count();
+            (shadow.len(), blocked)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// A per-ray query as a query of a chunk.
+fn each_of<T>(f: impl Fn(&Ray) -> T + Sync) -> impl Fn(&[Ray]) -> Vec<T> + Sync {
+    move |c: &[Ray]| c.iter().map(&f).collect()
 }
 
 /// The scene name a bench file is named after (`NAME.lsb`, `NAME.tris`).
@@ -656,8 +669,16 @@ fn first_frame_child(system: &str, path: &Path) {
             ready = start.elapsed();
             counts = frame(
                 &Frame::of(&a, &name_of(path)),
-                |r| t.closest_hit(r).unwrap().map(|h| h.t),
-                |r| t.any_hit(r).unwrap(),
+                |c| {
+                    let mut out = Vec::with_capacity(c.len());
+                    t.closest_hits(c, &mut out);
+                    out.into_iter().map(|h| h.unwrap().map(|h| h.t)).collect()
+                },
+                |c| {
+                    let mut out = Vec::with_capacity(c.len());
+                    t.any_hits(c, &mut out);
+                    out.into_iter().map(|h| h.unwrap()).collect()
+                },
             );
         }
         "embree" => {
@@ -666,14 +687,22 @@ fn first_frame_child(system: &str, path: &Path) {
             let dev = EmbreeDevice::new();
             let e = Embree::build(&dev, &input, Quality::Medium);
             ready = start.elapsed();
-            counts = frame(&f, |r| e.closest(r).map(|h| h.1), |r| e.any(r));
+            counts = frame(
+                &f,
+                each_of(|r| e.closest(r).map(|h| h.1)),
+                each_of(|r| e.any(r)),
+            );
         }
         "obvhs" => {
             let (f, input) = PeerInput::read(path);
             start = Instant::now();
             let o = Obvhs::build(&input, Quality::Medium);
             ready = start.elapsed();
-            counts = frame(&f, |r| o.closest(r).map(|h| h.1), |r| o.any(r));
+            counts = frame(
+                &f,
+                each_of(|r| o.closest(r).map(|h| h.1)),
+                each_of(|r| o.any(r)),
+            );
         }
         _ => panic!("unknown system {system}"),
     }
@@ -1090,7 +1119,7 @@ fn main() {
         &rows(|r| &r.agree),
     );
     table(
-        &format!("Time to first frame from a fresh process (ms, medians of each: ready (open or build) / {FRAME_W}×{FRAME_H} primary and shadow rays / total, {threads} threads; the peers' default builds)"),
+        &format!("Time to first frame from a fresh process (ms, medians of each: ready (open or build) / {FRAME_W}×{FRAME_H} primary and shadow rays / total, {threads} threads; the peers' default builds; ours traces rays eight together)"),
         &["scene", "ours (open / frame / total)", "Embree (device and build / frame / total)", "obvhs (build / frame / total)", "hits ours / Embree / obvhs", "shadowed ours / Embree / obvhs"],
         &rows(|r| std::slice::from_ref(&r.first)),
     );
