@@ -17,6 +17,10 @@
 //! which meets an occluder's near side before the cells of the surface the
 //! ray leaves.
 //!
+//! [`Tracer::closest_hits`] and [`Tracer::any_hits`] trace runs of eight
+//! neighbouring rays as one packet where the CPU runs x86-64-v3 (`packet`):
+//! the same answers, bit for bit, for a share of each ray's walk.
+//!
 //! Robustness: directions are scaled by a power of two (exact) and components
 //! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
 //! no reciprocal is infinite and no `0·∞` arises; triangle tests always use the

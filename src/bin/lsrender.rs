@@ -801,9 +801,11 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             } else {
                 closest.clear();
                 tracer.closest_hits(rays, &mut closest);
-                answers.extend(closest.drain(..).map(|h| {
-                    h.map(|h| Answer::Closest(h.map(|h| (h.t, None, h.prim, h.u, h.v))))
-                }));
+                answers.extend(
+                    closest.drain(..).map(|h| {
+                        h.map(|h| Answer::Closest(h.map(|h| (h.t, None, h.prim, h.u, h.v))))
+                    }),
+                );
             }
         })?;
     }
