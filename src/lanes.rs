@@ -241,7 +241,7 @@ mod imp {
         /// The CPU must run AVX2.
         #[inline(always)]
         pub unsafe fn splat(x: f32) -> F8 {
-            // SAFETY: the caller vouches for AVX.
+            // SAFETY: the caller vouches for AVX2.
             F8(unsafe { _mm256_set1_ps(x) })
         }
 
@@ -677,6 +677,42 @@ mod tests {
                 (0..8)
                     .map(|j| ((a[4 * j + c] < 16.0) as u32) << j)
                     .sum::<u32>()
+            );
+        }
+    }
+
+    /// The packet walk's eight-lane operations against scalar code.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn eight_lanes_reduce_select_and_round() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            crate::test_skipped("eight-lane tests: no AVX2 here");
+            return;
+        }
+        // SAFETY: the CPU runs AVX2.
+        let z = unsafe { F8::splat(0.0) };
+        let x = [2.5f32, -0.5, 7.0, -3.25, 0.0, 15.99, -16.0, 1.0];
+        let y = [1.0f32, -1.0, 8.0, -3.0, -0.0, 16.0, -15.5, 0.5];
+        let (fx, fy) = (z.new_as(x), z.new_as(y));
+        let each = |f: fn(f32, f32) -> f32| -> [f32; 8] { std::array::from_fn(|j| f(x[j], y[j])) };
+        assert_eq!(
+            fx.min(fy).to_array(),
+            each(|a, b| if a < b { a } else { b })
+        );
+        assert_eq!(
+            fx.max(fy).to_array(),
+            each(|a, b| if a > b { a } else { b })
+        );
+        assert_eq!(fx.floor().to_array(), x.map(f32::floor));
+        assert_eq!(fx.min_lane(), -16.0);
+        assert_eq!(fx.max_lane(), 15.99);
+        for bits in [0u32, 1, 0x80, 0x5a, 0xff] {
+            assert_eq!(M8::from_bits(z, bits).bits(), bits);
+            let picked: [f32; 8] =
+                std::array::from_fn(|j| if bits >> j & 1 != 0 { x[j] } else { y[j] });
+            assert_eq!(
+                F8::select(M8::from_bits(z, bits), fx, fy).to_array(),
+                picked
             );
         }
     }

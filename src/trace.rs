@@ -18,8 +18,8 @@
 //! ray leaves.
 //!
 //! [`Tracer::closest_hits`] and [`Tracer::any_hits`] trace runs of eight
-//! neighbouring rays as one packet where the CPU runs x86-64-v3 (`packet`):
-//! the same answers, bit for bit, for a share of each ray's walk.
+//! neighbouring rays as one packet where the CPU runs x86-64-v3 (`packet`),
+//! with the same answers bit for bit: the packet's rays share one walk.
 //!
 //! Robustness: directions are scaled by a power of two (exact) and components
 //! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
@@ -628,9 +628,12 @@ impl<'a> Tracer<'a> {
 
     /// The closest hits of `rays` in order, as [`Self::closest_hit`]
     /// answers each, appended to `out`; returns how many were traced
-    /// together. Where the CPU runs x86-64-v3, runs of eight rays that share
-    /// their dominant axis and its sign (neighbouring camera rays) are
-    /// traced as one packet, which shares most of their walk (see `packet`).
+    /// together. Where the CPU runs x86-64-v3, runs of eight valid rays that
+    /// share their dominant axis and its sign (neighbouring camera rays),
+    /// with origins within 64 root sizes, are traced as one packet, which
+    /// walks the cells once for all of them and tests each triangle against
+    /// them in lanes (see `packet`); the others one by one. Packets walk the
+    /// tree without line-space lookups.
     pub fn closest_hits(
         &self,
         rays: &[Ray],
@@ -656,9 +659,9 @@ impl<'a> Tracer<'a> {
         one: impl Fn(&Ray) -> A,
         answer: impl Fn(Option<Hit>) -> A,
     ) -> usize {
-        let mut together = 0;
         #[cfg(target_arch = "x86_64")]
         if self.v3 && self.accel != Accel::Brute {
+            let mut together = 0;
             let mut chunks = rays.chunks_exact(packet::PACKET);
             for c in &mut chunks {
                 let c = c.try_into().expect("chunks of PACKET rays");
@@ -676,7 +679,7 @@ impl<'a> Tracer<'a> {
         }
         out.extend(rays.iter().map(one));
         let _ = answer;
-        together
+        0
     }
 
     pub fn any_hit(&self, ray: &Ray) -> Result<bool, RayError> {

@@ -83,7 +83,6 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
             (a, t || !placed, any)
         })
         .collect();
-    packets_match_one_by_one(name, asset, &rays);
     let mut failures = Vec::new();
     for ((kind, r), (a, t, any)) in rays.iter().zip(&results) {
         if *a || *t || *any {
@@ -105,6 +104,7 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
         hits,
         failures[..failures.len().min(10)].join("\n")
     );
+    packets_match_one_by_one(name, asset, &rays);
     rays.len()
 }
 
@@ -133,6 +133,13 @@ fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
     let bits = |h: &Option<linespace::trace::Hit>| {
         h.map(|h| (h.t.to_bits(), h.prim, h.u.to_bits(), h.v.to_bits()))
     };
+    if linespace::trace::walk_isa() != "x86-64-v3" {
+        linespace::test_skipped(&format!(
+            "{name}: eight rays together (packets need x86-64-v3; the walks run {})",
+            linespace::trace::walk_isa()
+        ));
+        return;
+    }
     for accel in [Accel::LineSpace, Accel::Tree] {
         let t = Tracer::new(asset.view(), accel);
         let chunks: Vec<(usize, usize)> = rays
@@ -166,13 +173,11 @@ fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
             "{name} {accel:?}: {together} of {} rays traced eight together",
             rays.len()
         );
-        if linespace::trace::walk_isa() == "x86-64-v3" {
-            assert!(
-                together * 2 > rays.len(),
-                "{name}: only {together} of {} rays made packets",
-                rays.len()
-            );
-        }
+        assert!(
+            together * 2 > rays.len(),
+            "{name}: only {together} of {} rays made packets",
+            rays.len()
+        );
     }
 }
 
@@ -279,5 +284,22 @@ fn batched_tests_match_one_by_one() {
             "n {n} d {d}: {hits} of {} rays hit",
             rays.len()
         );
+        // Eight together, where ties between copies decide too.
+        packets_match_one_by_one(&format!("knot n {n} d {d}"), &asset, &rays);
+        // A refused ray among eight: its error in place, the others answered
+        // one by one.
+        let h = asset.header;
+        let (lo, hi) = (Vec3::from(h.bounds_min), Vec3::from(h.bounds_max));
+        let mut eight: Vec<Ray> = linespace::probe::camera_rays(lo, hi, 8, 1);
+        eight[3].dir = Vec3::new(f32::NAN, 0.0, -1.0);
+        let t = &tracers[2];
+        let (mut closest, mut any) = (Vec::new(), Vec::new());
+        assert_eq!(t.closest_hits(&eight, &mut closest), 0);
+        assert_eq!(t.any_hits(&eight, &mut any), 0);
+        for (i, r) in eight.iter().enumerate() {
+            assert_eq!(closest[i], t.closest_hit(r), "ray {i}");
+            assert_eq!(any[i], t.any_hit(r), "ray {i}");
+        }
+        assert!(closest[3].is_err() && any[3].is_err());
     }
 }

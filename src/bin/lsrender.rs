@@ -838,13 +838,14 @@ fn cpu_rays<W: Write>(
     let mut flush = |lines: &mut Vec<usize>, rays: &mut Vec<Ray>, out: &mut W| -> Result<()> {
         answers.clear();
         answer(rays, &mut answers);
+        rays.clear();
+        debug_assert_eq!(answers.len(), lines.len(), "one answer per ray");
         for (lineno, a) in lines.drain(..).zip(answers.drain(..)) {
             match a.map_err(|e| anyhow::anyhow!("stdin:{lineno}: {e}"))? {
                 Answer::Any(hit) => write_any(out, hit)?,
                 Answer::Closest(hit) => write_closest(out, hit)?,
             }
         }
-        rays.clear();
         Ok(())
     };
     let read = for_each_ray(stdin, offset, |input| {

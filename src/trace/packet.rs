@@ -1,4 +1,4 @@
-//! Closest hits of eight rays traced together (x86-64-v3 only).
+//! Closest and any hits of eight rays traced together (x86-64-v3 only).
 //!
 //! Rays that share their dominant axis and its sign walk each node slice by
 //! slice along that axis: a slice's cells that any ray's segment may cross
@@ -9,17 +9,23 @@
 //! arithmetic (`geom::sheared_test`) and tie rule, and it is tested against
 //! every triangle of every cell its segment crosses, so its answer is the
 //! single-ray walk's, bit for bit. A ray stops taking part once its closest
-//! hit lies before the slice it would enter.
+//! hit lies before the slice it would enter, or, for any hits, at its first
+//! hit. Packets walk the tree without line-space lookups: for these rays'
+//! packets the lookups cost more than they saved (docs/measurements.md).
 
 use crate::geom::sheared_test;
 use crate::lanes::{F8, M8};
 
-use super::{eight::Eight, setup, Hit, Ray, Tracer, MAIL_SLOTS};
+use super::{setup, Hit, Ray, Tracer, LOOKUP_ERROR, MAIL_SLOTS};
 
 /// Rays per packet.
 pub(super) const PACKET: usize = 8;
 
 type L8 = [f32; PACKET];
+
+/// Origins farther than this many root sizes from the root's corner are
+/// traced one by one (the position error grows with the distance).
+const FAR: f32 = 64.0;
 
 /// A packet's rays, per lane, in the tracer's internal units, with
 /// positions relative to the root's low corner.
@@ -34,8 +40,10 @@ struct Packet {
     axes: (usize, usize, usize),
     /// Along `kz`: whether the rays move towards +axis.
     pos: bool,
+    /// Whether slices are walked back to front (any hits only).
+    back: bool,
     /// The closest hit so far (`prim == u32::MAX`: none, and `t` is the
-    /// ray's `tmax`).
+    /// ray's `tmax`); for any hits, `t = -∞` once one is found.
     t: L8,
     prim: [u32; PACKET],
     u: L8,
@@ -65,8 +73,6 @@ impl Tracer<'_> {
         &self,
         rays: &[Ray; PACKET],
     ) -> Option<[Option<Hit>; PACKET]> {
-        // SAFETY: this function runs only where the CPU has these features.
-        let eight = unsafe { Eight::new() };
         let rmin = self.root_min.as_dvec3();
         let mut pk = Packet {
             org: [[0.0; PACKET]; 3],
@@ -76,6 +82,7 @@ impl Tracer<'_> {
             shear: [[0.0; PACKET]; 3],
             axes: (0, 0, 0),
             pos: false,
+            back: false,
             t: [0.0; PACKET],
             prim: [u32::MAX; PACKET],
             u: [0.0; PACKET],
@@ -114,45 +121,51 @@ impl Tracer<'_> {
             }
         }
         let size = self.root_size;
-        if far > 64.0 * size {
+        if far > FAR * size {
             return None;
         }
-        // Positions carry a few ulps of the largest coordinate involved.
-        pk.eps = (far + 2.0 * size) * (1.0 / 262_144.0);
+        // Positions carry a few ulps of the largest coordinate involved
+        // (the walk's own bound on its position error, in root sizes).
+        pk.eps = (far + 2.0 * size) * LOOKUP_ERROR;
         // The segments inside the mesh's bounds (widened).
         let (lo, hi) = (
             (self.clip_min.as_dvec3() - rmin).as_vec3() - pk.eps,
             (self.clip_max.as_dvec3() - rmin).as_vec3() + pk.eps,
         );
-        let mut t0 = pk.tmin;
-        let mut t1 = pk.t;
+        let mut entry = [f32::NEG_INFINITY; PACKET];
+        let mut exit = [f32::INFINITY; PACKET];
         for k in 0..3 {
             for j in 0..PACKET {
                 let a = (lo[k] - pk.o[k][j]) * pk.inv[k][j];
                 let b = (hi[k] - pk.o[k][j]) * pk.inv[k][j];
-                t0[j] = t0[j].max(a.min(b));
-                t1[j] = t1[j].min(a.max(b));
+                entry[j] = entry[j].max(a.min(b));
+                exit[j] = exit[j].min(a.max(b));
             }
         }
+        let t0: L8 = std::array::from_fn(|j| pk.tmin[j].max(entry[j]));
+        let t1: L8 = std::array::from_fn(|j| pk.t[j].min(exit[j]));
         let mut lanes = 0u32;
         for j in 0..PACKET {
             if t0[j] <= t1[j] {
                 lanes |= 1 << j;
             }
         }
+        // Any hits of segments that start inside the bounds and leave them
+        // (shadow rays to a light outside) walk back to front, as single
+        // ones do: from outside, the first filled cells usually hold the
+        // occluder rather than the surface the rays leave.
+        pk.back = ANY && (0..PACKET).all(|j| pk.tmin[j] > entry[j] && pk.t[j] > exit[j]);
         if lanes != 0 {
             let mut mail = PacketMail {
                 ids: [u32::MAX; MAIL_SLOTS],
                 lanes: [0; MAIL_SLOTS],
             };
-            // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+            // SAFETY: this function runs only where the CPU runs AVX2.
             let z8 = unsafe { F8::splat(0.0) };
             let lanes = M8::from_bits(z8, lanes);
             let (t0, t1) = (z8.new_as(t0), z8.new_as(t1));
             // SAFETY: as this function's.
-            unsafe {
-                self.packet_node::<ANY>(&mut pk, &mut mail, 0, 0, [0.0; 3], t0, t1, lanes, eight)
-            };
+            unsafe { self.packet_node::<ANY>(&mut pk, &mut mail, 0, 0, [0.0; 3], t0, t1, lanes) };
         }
         Some(std::array::from_fn(|j| {
             (pk.prim[j] != u32::MAX).then(|| Hit {
@@ -166,6 +179,9 @@ impl Tracer<'_> {
 
     /// Visits the cells of `node` (level `level`, low corner `lo`) that the
     /// rays of `lanes` may cross within `[t0, t1]`, slice by slice.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (as for `packet_v3`).
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[allow(clippy::too_many_arguments)]
     unsafe fn packet_node<const ANY: bool>(
@@ -178,7 +194,6 @@ impl Tracer<'_> {
         t0: F8,
         t1: F8,
         lanes: M8,
-        eight: Eight,
     ) {
         let z8 = t0.splat_as(0.0);
         let n = self.n as i32;
@@ -210,10 +225,7 @@ impl Tracer<'_> {
         let (s_lo, s_hi) = (s_lo as i32, s_hi as i32);
         for step in 0..=(s_hi - s_lo) {
             let best = z8.new_as(pk.t);
-            // Any hits walk back to front: a shadow ray's segment ends at
-            // the light, and from there the first filled cells usually
-            // hold the occluder rather than the surface the ray leaves.
-            let s = if pk.pos != ANY {
+            let s = if pk.pos != pk.back {
                 s_lo + step
             } else {
                 s_hi - step
@@ -260,7 +272,12 @@ impl Tracer<'_> {
                 let row = here & b0.le(cbf) & cbf.le(b1);
                 for ca in ra0 as i32..=ra1 as i32 {
                     let caf = z8.splat_as(ca as f32);
-                    let cell_lanes = row & a0.le(caf) & caf.le(a1);
+                    let mut cell_lanes = row & a0.le(caf) & caf.le(a1);
+                    if ANY {
+                        // Not the lanes an earlier cell of the slice ended.
+                        cell_lanes =
+                            cell_lanes & z8.new_as(pk.t).gt(z8.splat_as(f32::NEG_INFINITY));
+                    }
                     if cell_lanes.bits() == 0 {
                         continue;
                     }
@@ -276,13 +293,7 @@ impl Tracer<'_> {
                     if level + 1 == self.depth {
                         // SAFETY: as this function's.
                         unsafe {
-                            self.packet_leaf::<ANY>(
-                                pk,
-                                mail,
-                                child as usize,
-                                cell_lanes.bits(),
-                                eight,
-                            )
+                            self.packet_leaf::<ANY>(pk, mail, child as usize, cell_lanes.bits())
                         };
                     } else {
                         let mut clo = lo;
@@ -300,7 +311,6 @@ impl Tracer<'_> {
                                 ta,
                                 tb,
                                 cell_lanes,
-                                eight,
                             )
                         };
                     }
@@ -310,6 +320,9 @@ impl Tracer<'_> {
     }
 
     /// Tests a leaf's triangles against the rays of `lanes`.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (as for `packet_v3`).
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
     unsafe fn packet_leaf<const ANY: bool>(
@@ -318,7 +331,6 @@ impl Tracer<'_> {
         mail: &mut PacketMail,
         leaf: usize,
         lanes: u32,
-        eight: Eight,
     ) {
         let v = &self.view;
         let (a, b) = (
@@ -329,8 +341,7 @@ impl Tracer<'_> {
         if self.prefetch {
             super::prefetch_triangles(v.triangles, list);
         }
-        let _ = eight;
-        // SAFETY: an `Eight` exists only where the CPU runs AVX2.
+        // SAFETY: the caller vouches for AVX2.
         let z8 = unsafe { F8::splat(0.0) };
         let (kx, ky, kz) = pk.axes;
         let o = [
@@ -343,6 +354,8 @@ impl Tracer<'_> {
         // The closest hits' `t` stay in a register: stored lane by lane,
         // each test's load of them would wait for the stores.
         let mut best = z8.new_as(pk.t);
+        // Any hits: the lanes without a hit yet.
+        let mut lanes = lanes;
         for &prim in list {
             let slot = prim as usize & (MAIL_SLOTS - 1);
             let test = if mail.ids[slot] == prim {
@@ -379,10 +392,14 @@ impl Tracer<'_> {
                     z8.splat_as(f32::NEG_INFINITY),
                     best,
                 );
+                lanes &= !hits;
                 let mut hits = hits;
                 while hits != 0 {
                     pk.prim[hits.trailing_zeros() as usize] = prim;
                     hits &= hits - 1;
+                }
+                if lanes == 0 {
+                    break;
                 }
                 continue;
             }
