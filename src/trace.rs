@@ -740,6 +740,13 @@ impl<'a> Tracer<'a> {
         mail: &mut Mailbox,
         width: W,
     ) -> bool {
+        let list = self.leaf_list(leaf);
+        L::test::<ANY, W>(self, list, s, best, mail, width)
+    }
+
+    /// A leaf's triangle references, their triangles' prefetch asked for.
+    #[inline(always)]
+    fn leaf_list(&self, leaf: usize) -> &'a [u32] {
         let v = &self.view;
         let (a, b) = (
             v.leaf_offsets[leaf] as usize,
@@ -749,7 +756,7 @@ impl<'a> Tracer<'a> {
         if self.prefetch {
             prefetch_triangles(v.triangles, list);
         }
-        L::test::<ANY, W>(self, list, s, best, mail, width)
+        list
     }
 
     /// [`LargeLeaves`]' tests of `list`: compiled once per axis order.

@@ -333,14 +333,7 @@ impl Tracer<'_> {
         lanes: u32,
     ) {
         let v = &self.view;
-        let (a, b) = (
-            v.leaf_offsets[leaf] as usize,
-            v.leaf_offsets[leaf + 1] as usize,
-        );
-        let list = &v.leaf_tris[a..b];
-        if self.prefetch {
-            super::prefetch_triangles(v.triangles, list);
-        }
+        let list = self.leaf_list(leaf);
         // SAFETY: the caller vouches for AVX2.
         let z8 = unsafe { F8::splat(0.0) };
         let (kx, ky, kz) = pk.axes;
