@@ -23,8 +23,8 @@ pub(super) const PACKET: usize = 8;
 
 type L8 = [f32; PACKET];
 
-/// Origins farther than this many root sizes from the root's corner are
-/// traced one by one (the position error grows with the distance).
+/// Origins more than this many root sizes from the root's low corner along
+/// an axis are traced one by one (the position error grows with the distance).
 const FAR: f32 = 64.0;
 
 /// A packet's rays, per lane, in the tracer's internal units, with
@@ -60,10 +60,11 @@ struct PacketMail {
 }
 
 impl Tracer<'_> {
-    /// The closest hits of eight rays, as [`Tracer::closest_hit`] answers
-    /// each, or `None` where they do not make a packet: a ray is refused,
-    /// the rays' dominant axes or its signs differ, or an origin lies far
-    /// from the root.
+    /// The closest hits of eight rays (with `ANY`, any hits: then a hit's
+    /// `t` is -∞ and only its presence counts), as [`Tracer::closest_hit`]
+    /// answers each, or `None` where they do not make a packet: a ray is
+    /// refused, the rays' axis orders differ (their dominant axis or its
+    /// sign), or an origin lies more than [`FAR`] root sizes away.
     ///
     /// # Safety
     /// The CPU must have `runs_v3`'s features.
