@@ -647,6 +647,20 @@ fn frame(
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
+/// Our closest hits of `rays` (their `t`), traced eight together.
+fn closest8(t: &Tracer, rays: &[Ray]) -> Vec<Option<f32>> {
+    let mut out = Vec::with_capacity(rays.len());
+    t.closest_hits(rays, &mut out);
+    out.into_iter().map(|h| h.unwrap().map(|h| h.t)).collect()
+}
+
+/// Our exact any hits of `rays`, traced eight together.
+fn any8(t: &Tracer, rays: &[Ray]) -> Vec<bool> {
+    let mut out = Vec::with_capacity(rays.len());
+    t.any_hits(rays, &mut out);
+    out.into_iter().map(|h| h.unwrap()).collect()
+}
+
 /// A per-ray query as a query of a chunk.
 fn each_of<T>(f: impl Fn(&Ray) -> T + Sync) -> impl Fn(&[Ray]) -> Vec<T> + Sync {
     move |c: &[Ray]| c.iter().map(&f).collect()
@@ -669,16 +683,8 @@ fn first_frame_child(system: &str, path: &Path) {
             ready = start.elapsed();
             counts = frame(
                 &Frame::of(&a, &name_of(path)),
-                |c| {
-                    let mut out = Vec::with_capacity(c.len());
-                    t.closest_hits(c, &mut out);
-                    out.into_iter().map(|h| h.unwrap().map(|h| h.t)).collect()
-                },
-                |c| {
-                    let mut out = Vec::with_capacity(c.len());
-                    t.any_hits(c, &mut out);
-                    out.into_iter().map(|h| h.unwrap()).collect()
-                },
+                |c| closest8(&t, c),
+                |c| any8(&t, c),
             );
         }
         "embree" => {
@@ -856,46 +862,41 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
         ));
         // Rates, one ray at a time and eight together (ours only; the
         // peers answer the same rays one at a time in both rows).
-        for query in ["closest", "closest, 8 together", "any", "any, 8 together"] {
+        let one_closest = each(|r: &Ray| ours.closest_hit(r).unwrap().is_some());
+        let eight_closest = |c: &[Ray]| closest8(&ours, c).iter().flatten().count();
+        let one_any = each(|r: &Ray| ours.any_hit(r).unwrap());
+        let eight_any = |c: &[Ray]| any8(&ours, c).into_iter().filter(|&b| b).count();
+        type Query<'q> = &'q (dyn Fn(&[Ray]) -> usize + Sync);
+        let queries: [(&str, bool, Query); 4] = [
+            ("closest", false, &one_closest),
+            ("closest, 8 together", false, &eight_closest),
+            ("any", true, &one_any),
+            ("any, 8 together", true, &eight_any),
+        ];
+        for (query, any, q) in queries {
             for threads in [false, true] {
-                let [a, e, b] = match query {
-                    "any" | "any, 8 together" => rates(
+                let [a, e, b] = if any {
+                    rates(
                         rs,
                         (
-                            |c: &[Ray]| {
-                                if query == "any" {
-                                    return c.iter().filter(|r| ours.any_hit(r).unwrap()).count();
-                                }
-                                let mut out = Vec::with_capacity(c.len());
-                                ours.any_hits(c, &mut out);
-                                out.iter().filter(|h| *h.as_ref().unwrap()).count()
-                            },
+                            q,
                             each(|r: &Ray| embree.any(r)),
                             each(|r: &Ray| obvhs.any(r)),
                         ),
                         threads,
                         reps,
-                    ),
-                    _ => rates(
+                    )
+                } else {
+                    rates(
                         rs,
                         (
-                            |c: &[Ray]| {
-                                if query == "closest" {
-                                    return c
-                                        .iter()
-                                        .filter(|r| ours.closest_hit(r).unwrap().is_some())
-                                        .count();
-                                }
-                                let mut out = Vec::with_capacity(c.len());
-                                ours.closest_hits(c, &mut out);
-                                out.iter().filter(|h| h.as_ref().unwrap().is_some()).count()
-                            },
+                            q,
                             each(|r: &Ray| embree.closest(r).is_some()),
                             each(|r: &Ray| obvhs.closest(r).is_some()),
                         ),
                         threads,
                         reps,
-                    ),
+                    )
                 };
                 rays.push(format!(
                     "| {name} | {kind} ({}) | {query} | {} | **{a:.2}** | {e:.2} | {b:.2} | {:.2} | {:.2} |",

@@ -290,19 +290,26 @@ mod imp {
         /// The smallest lane (`minps`'s NaN rule).
         #[inline(always)]
         pub fn min_lane(self) -> f32 {
-            let x = self.min(F8(avx!(_mm256_permute2f128_ps::<1>(self.0, self.0))));
-            let lo = avx!(_mm256_castps256_ps128(x.0));
-            let y = avx!(_mm_min_ps(lo, _mm_movehl_ps(lo, lo)));
-            avx!(_mm_cvtss_f32(_mm_min_ss(y, _mm_shuffle_ps::<1>(y, y))))
+            self.reduce(|a, b| avx!(_mm_min_ps(a, b)))
         }
 
         /// The largest lane (`maxps`'s NaN rule).
         #[inline(always)]
         pub fn max_lane(self) -> f32 {
-            let x = self.max(F8(avx!(_mm256_permute2f128_ps::<1>(self.0, self.0))));
-            let lo = avx!(_mm256_castps256_ps128(x.0));
-            let y = avx!(_mm_max_ps(lo, _mm_movehl_ps(lo, lo)));
-            avx!(_mm_cvtss_f32(_mm_max_ss(y, _mm_shuffle_ps::<1>(y, y))))
+            self.reduce(|a, b| avx!(_mm_max_ps(a, b)))
+        }
+
+        /// The lanes folded by `f` in pairs: halves, then quarters, then
+        /// the last two.
+        #[inline(always)]
+        fn reduce(self, f: impl Fn(__m128, __m128) -> __m128) -> f32 {
+            let (lo, hi) = (
+                avx!(_mm256_castps256_ps128(self.0)),
+                avx!(_mm256_extractf128_ps::<1>(self.0)),
+            );
+            let x = f(lo, hi);
+            let y = f(x, avx!(_mm_movehl_ps(x, x)));
+            avx!(_mm_cvtss_f32(f(y, _mm_shuffle_ps::<1>(y, y))))
         }
 
         // The predicates of the SSE compares: ordered, and `ne` unordered

@@ -744,6 +744,17 @@ impl<'a> Tracer<'a> {
         L::test::<ANY, W>(self, list, s, best, mail, width)
     }
 
+    /// The child of `node` in cell `lin` (`x + n·(y + n·z)`), if filled: a
+    /// leaf's index at the deepest level, else an inner node's.
+    #[inline(always)]
+    fn child_at(&self, node: u32, lin: usize) -> Option<u32> {
+        let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
+        let b = 1u32 << (lin & 31);
+        (word.bits & b != 0).then(|| {
+            self.view.children[node as usize] + word.rank + (word.bits & (b - 1)).count_ones()
+        })
+    }
+
     /// A leaf's triangle references, their triangles' prefetch asked for.
     #[inline(always)]
     fn leaf_list(&self, leaf: usize) -> &'a [u32] {
@@ -1182,13 +1193,8 @@ impl<'a> Tracer<'a> {
             f.t_cur = t_exit;
             let left = ((i.lt(zero) | i.ge(nf4)) & on).bits() != 0;
             let exhausted = left || t_exit > f.t_end;
-            let word = self.view.occupancy[f.node as usize * self.wo + (lin >> 5)];
-            let b = 1u32 << (lin & 31);
             let mut pushed = false;
-            if word.bits & b != 0 {
-                let child = self.view.children[f.node as usize]
-                    + word.rank
-                    + (word.bits & (b - 1)).count_ones();
+            if let Some(child) = self.child_at(f.node, lin) {
                 if sp + 1 == self.depth {
                     if self.leaf::<ANY, L, W>(child as usize, s, &mut best, &mut mail, width) {
                         return best;

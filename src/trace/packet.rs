@@ -155,7 +155,10 @@ impl Tracer<'_> {
         // (shadow rays to a light outside) walk back to front, as single
         // ones do: from outside, the first filled cells usually hold the
         // occluder rather than the surface the rays leave.
-        pk.back = ANY && (0..PACKET).all(|j| pk.tmin[j] > entry[j] && pk.t[j] > exit[j]);
+        pk.back = ANY
+            && (0..PACKET)
+                .filter(|j| lanes >> j & 1 != 0)
+                .all(|j| pk.tmin[j] > entry[j] && pk.t[j] > exit[j]);
         if lanes != 0 {
             let mut mail = PacketMail {
                 ids: [u32::MAX; MAIL_SLOTS],
@@ -283,14 +286,9 @@ impl Tracer<'_> {
                         continue;
                     }
                     let lin = (s * sk + ca * sa + cb * sb) as usize;
-                    let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
-                    let bit = 1u32 << (lin & 31);
-                    if word.bits & bit == 0 {
+                    let Some(child) = self.child_at(node, lin) else {
                         continue;
-                    }
-                    let child = self.view.children[node as usize]
-                        + word.rank
-                        + (word.bits & (bit - 1)).count_ones();
+                    };
                     if level + 1 == self.depth {
                         // SAFETY: as this function's.
                         unsafe {
@@ -348,7 +346,7 @@ impl Tracer<'_> {
         // The closest hits' `t` stay in a register: stored lane by lane,
         // each test's load of them would wait for the stores.
         let mut best = z8.new_as(pk.t);
-        // Any hits: the lanes without a hit yet.
+        // The lanes still testing (an any hit ends its lane).
         let mut lanes = lanes;
         for &prim in list {
             let slot = prim as usize & (MAIL_SLOTS - 1);
