@@ -156,6 +156,7 @@ impl std::fmt::Display for Shadow {
 }
 
 /// Per-ray setup shared by every query kind.
+#[derive(Clone, Copy)]
 struct Setup {
     pr: Prepared,
     tmin: f32,
@@ -346,9 +347,17 @@ impl Mailbox {
             ids: [u32::MAX; MAIL_SLOTS],
         }
     }
+}
 
+/// What a leaf's tests ask of the triangles a ray tested: one ray's
+/// [`Mailbox`], or one lane of a packet's.
+trait Mail {
     /// Whether `prim` was tested; if not, records it (the caller tests it
     /// before it leaves the leaf, unless an any-hit ends the walk).
+    fn seen(&mut self, prim: u32) -> bool;
+}
+
+impl Mail for Mailbox {
     #[inline(always)]
     fn seen(&mut self, prim: u32) -> bool {
         let slot = &mut self.ids[prim as usize & (MAIL_SLOTS - 1)];
@@ -822,7 +831,7 @@ impl<'a> Tracer<'a> {
         list: &[u32],
         s: &Setup,
         best: &mut Best,
-        mail: &mut Mailbox,
+        mail: &mut impl Mail,
         axes: impl AxisOrder,
         width: W,
     ) -> bool {

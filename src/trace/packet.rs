@@ -4,24 +4,32 @@
 //! slice along that axis: a slice's cells that any ray's segment may cross
 //! (a rectangle, widened past the position error) are visited once for all
 //! of them, and a leaf's triangles are tested one at a time against every
-//! ray that may cross the leaf, the rays in lanes. Each ray keeps the
-//! closest of the hits it was tested for, with the single-ray test's
-//! arithmetic (`geom::sheared_test`) and tie rule, and it is tested against
-//! every triangle of every cell its segment crosses, so its answer is the
-//! single-ray walk's, bit for bit. A ray stops taking part once its closest
-//! hit lies before the slice it would enter, or, for any hits, at its first
-//! hit. Packets walk the tree without line-space lookups: for these rays'
-//! packets the lookups cost more than they saved (docs/measurements.md).
+//! ray that may cross the leaf, the rays in lanes (a leaf that only one
+//! ray may cross, eight triangles at once, as single rays test it). Each
+//! ray keeps the closest of the hits it was tested for, with the
+//! single-ray test's arithmetic (`geom::sheared_test`) and tie rule, and it
+//! is tested against every triangle of every cell its segment crosses, so
+//! its answer is the single-ray walk's, bit for bit. A ray stops taking
+//! part once its closest hit lies before the slice it would enter, or, for
+//! any hits, at its first hit. Packets walk the tree without line-space
+//! lookups: for these rays' packets the lookups cost more than they saved
+//! (docs/measurements.md).
 
-use crate::geom::sheared_test;
+use crate::geom::{sheared_test, with_axes, AxisOrder};
 use crate::lanes::{F8, M8};
 
-use super::{setup, Hit, Ray, Tracer, LOOKUP_ERROR, MAIL_SLOTS};
+use super::{setup, Eight, Hit, Mail, Ray, Setup, Tracer, LOOKUP_ERROR, MAIL_SLOTS};
 
 /// Rays per packet.
 pub(super) const PACKET: usize = 8;
 
 type L8 = [f32; PACKET];
+
+/// Leaves that at most this many of a packet's rays may cross are tested
+/// ray by ray, eight triangles at once, as single rays test them: at the
+/// deepest level neighbouring rays often cross different cells (callgrind:
+/// 1 took the fewest instructions of 0, 1, 2 and 4).
+const FEW: u32 = 1;
 
 /// Origins more than this many root sizes from the root's low corner along
 /// an axis are traced one by one (the position error grows with the distance).
@@ -51,12 +59,36 @@ struct Packet {
     tmin: L8,
     /// Position error bound (absolute, relative coordinates).
     eps: f32,
+    /// Each ray as single-ray tests take it.
+    setups: [Option<Setup>; PACKET],
 }
 
 /// Which lanes tested which triangle, one slot per `prim mod MAIL_SLOTS`.
 struct PacketMail {
     ids: [u32; MAIL_SLOTS],
     lanes: [u32; MAIL_SLOTS],
+}
+
+/// One lane's view of a [`PacketMail`] (`bit`: the lane's).
+struct LaneMail<'m> {
+    mail: &'m mut PacketMail,
+    bit: u32,
+}
+
+impl Mail for LaneMail<'_> {
+    #[inline(always)]
+    fn seen(&mut self, prim: u32) -> bool {
+        let slot = prim as usize & (MAIL_SLOTS - 1);
+        let m = &mut *self.mail;
+        if m.ids[slot] == prim {
+            let had = m.lanes[slot] & self.bit != 0;
+            m.lanes[slot] |= self.bit;
+            return had;
+        }
+        m.ids[slot] = prim;
+        m.lanes[slot] = self.bit;
+        false
+    }
 }
 
 impl Tracer<'_> {
@@ -90,6 +122,7 @@ impl Tracer<'_> {
             v: [0.0; PACKET],
             tmin: [0.0; PACKET],
             eps: 0.0,
+            setups: [None; PACKET],
         };
         let mut t_scale = [0.0f64; PACKET];
         let mut far = 0.0f32;
@@ -105,6 +138,7 @@ impl Tracer<'_> {
             pk.t[j] = s.tmax;
             pk.tmin[j] = s.tmin;
             t_scale[j] = s.pr.t_scale;
+            pk.setups[j] = Some(s);
             let o = (s.pr.origin.as_dvec3() - rmin).as_vec3();
             for k in 0..3 {
                 let dk = s.pr.dir[k];
@@ -333,6 +367,11 @@ impl Tracer<'_> {
     ) {
         let v = &self.view;
         let list = self.leaf_list(leaf);
+        if lanes.count_ones() <= FEW {
+            // SAFETY: as this function's.
+            unsafe { self.few_lanes_leaf::<ANY>(pk, mail, list, lanes) };
+            return;
+        }
         // SAFETY: the caller vouches for AVX2.
         let z8 = unsafe { F8::splat(0.0) };
         let (kx, ky, kz) = pk.axes;
@@ -417,5 +456,41 @@ impl Tracer<'_> {
             }
         }
         pk.t = best.to_array();
+    }
+
+    /// Tests a leaf's triangles against each ray of `lanes` in turn, eight
+    /// triangles at once: the single-ray tests, with the packet's mailbox.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (as for `packet_v3`).
+    #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
+    unsafe fn few_lanes_leaf<const ANY: bool>(
+        &self,
+        pk: &mut Packet,
+        mail: &mut PacketMail,
+        list: &[u32],
+        lanes: u32,
+    ) {
+        // SAFETY: the caller vouches for AVX2.
+        let eight = unsafe { Eight::new() };
+        let mut lanes = lanes;
+        while lanes != 0 {
+            let j = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let Some(s) = pk.setups[j] else { continue };
+            // Until a hit, `t` is the ray's `tmax`, as `s.tmax` is.
+            let mut best =
+                (pk.prim[j] != u32::MAX).then(|| (pk.t[j], pk.prim[j], pk.u[j], pk.v[j]));
+            let mut mail = LaneMail { mail, bit: 1 << j };
+            with_axes!(s.pr, |axes| self.leaf_loop::<ANY, Eight>(
+                list, &s, &mut best, &mut mail, axes, eight
+            ));
+            if let Some((t, prim, u, v)) = best {
+                pk.t[j] = if ANY { f32::NEG_INFINITY } else { t };
+                pk.prim[j] = prim;
+                pk.u[j] = u;
+                pk.v[j] = v;
+            }
+        }
     }
 }
