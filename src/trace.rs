@@ -44,6 +44,10 @@ use crate::solid::SolidShafts;
 #[cfg(target_arch = "x86_64")]
 mod packet;
 
+/// Rays that [`Tracer::closest_hits`] and [`Tracer::any_hits`] trace
+/// together.
+pub const PACKET: usize = 8;
+
 /// Bound on the tracer's position error, as a fraction of the root size.
 pub const LOOKUP_ERROR: f32 = 1.0 / 262_144.0;
 
@@ -671,14 +675,14 @@ impl<'a> Tracer<'a> {
         #[cfg(target_arch = "x86_64")]
         if self.v3 && self.accel != Accel::Brute {
             let mut together = 0;
-            let mut chunks = rays.chunks_exact(packet::PACKET);
+            let mut chunks = rays.chunks_exact(PACKET);
             for c in &mut chunks {
                 let c = c.try_into().expect("chunks of PACKET rays");
                 // SAFETY: `v3` is set only where the CPU has `runs_v3`'s features.
                 match unsafe { self.packet_v3::<ANY>(c) } {
                     Some(hits) => {
                         out.extend(hits.map(&answer));
-                        together += packet::PACKET;
+                        together += PACKET;
                     }
                     None => out.extend(c.iter().map(&one)),
                 }

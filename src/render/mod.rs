@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use crate::scene::{Camera, Light};
 use crate::tlas::{Aabb, Tlas, TlasKind};
-use crate::trace::Shadow;
+use crate::trace::{Shadow, PACKET};
 use world::{Instances, Mode, SceneHit, World};
 
 /// One rendered frame, with what each pixel saw (for tests and reports).
@@ -330,6 +330,33 @@ fn trace(
                 (spans.len() <= screen::ROW_MAX).then_some((r, spans))
             });
             let mut among = [bytemuck::Zeroable::zeroed(); screen::PIXEL_MAX];
+            // A row that reuses nothing traces its camera rays first, eight
+            // neighbours together where the boxes their rectangles name are
+            // few enough (`None`: the pixel's own ray answers).
+            let mut eight: Vec<Option<Option<SceneHit>>> = Vec::new();
+            if let (Some(r), None) = (row.as_deref(), &spans) {
+                let mut answers = Vec::with_capacity(PACKET);
+                eight.resize(w, None);
+                for (x, e) in eight.chunks_exact_mut(PACKET).enumerate() {
+                    let x = x * PACKET;
+                    let last = (x + PACKET - 1) as u32;
+                    let Some(n) = screen::covering(r, x as u32, last, &mut among) else {
+                        continue;
+                    };
+                    let rays: [(Vec3, Vec3); PACKET] =
+                        std::array::from_fn(|j| cam.ray((x + j) as u32, y as u32));
+                    if let Some(hits) = world.closest_hits_among(
+                        &rays.map(|r| r.0),
+                        &rays.map(|r| r.1),
+                        &among[..n],
+                        &mut answers,
+                    ) {
+                        for (e, h) in e.iter_mut().zip(hits) {
+                            *e = Some(h);
+                        }
+                    }
+                }
+            }
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
                 let k = y * w + x;
@@ -377,11 +404,11 @@ fn trace(
                         continue;
                     }
                     None => {
-                        let found = match found {
+                        let found = match found.or_else(|| eight.get(x).copied().flatten()) {
                             Some(found) => found,
                             None => match row
                                 .as_deref()
-                                .and_then(|r| screen::at(r, x as u32, &mut among))
+                                .and_then(|r| screen::covering(r, x as u32, x as u32, &mut among))
                             {
                                 Some(k) => world.closest_hit_among(
                                     o,

@@ -87,16 +87,17 @@ pub(crate) fn row(
     Some(out)
 }
 
-/// The items of `row` whose rectangles cover column `x`, or `None` if more
-/// than [`PIXEL_MAX`] do.
-pub(crate) fn at(
+/// The items of `row` whose rectangles cover any of the columns `x0..=x1`,
+/// or `None` if more than [`PIXEL_MAX`] do.
+pub(crate) fn covering(
     row: &[(u32, u32, TlasNode)],
-    x: u32,
+    x0: u32,
+    x1: u32,
     out: &mut [TlasNode; PIXEL_MAX],
 ) -> Option<usize> {
     let mut k = 0;
-    for &(x0, x1, item) in row {
-        if x0 <= x && x <= x1 {
+    for &(a, b, item) in row {
+        if a <= x1 && x0 <= b {
             if k == PIXEL_MAX {
                 return None;
             }

@@ -20,8 +20,8 @@ use crate::geom::RayError;
 use crate::mesh::TriMesh;
 use crate::scene::{Placed, Scene};
 use crate::solid::SolidShafts;
-use crate::tlas::{Aabb, Tlas, TlasKind, TlasNode};
-use crate::trace::{Accel, Hit, Ray, Shadow, Tracer};
+use crate::tlas::{Aabb, Tlas, TlasKind, TlasNode, MAX_LEAF, WIDEN};
+use crate::trace::{Accel, Hit, Ray, Shadow, Tracer, PACKET};
 
 /// Which structure answers scene queries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -475,6 +475,79 @@ impl<'a> World<'a> {
         self.closest_local(origin, dir, tmin, |visit| {
             crate::tlas::closest_in(items, origin, dir, tmin, tmax, visit)
         })
+    }
+
+    /// [`World::closest_hit_among`] of eight rays from `origins` along
+    /// `dirs` (`t` from 0 on) together: each of `items` is traced for all
+    /// of them, as one packet in its frame where they make one (see
+    /// [`Tracer::closest_hits`]), so the answers are those of one by one.
+    /// `None` where one by one must answer: a ray is refused, or one needs
+    /// the f64 carry into a frame (see `local_ray`).
+    pub fn closest_hits_among(
+        &self,
+        origins: &[Vec3; PACKET],
+        dirs: &[Vec3; PACKET],
+        items: &[TlasNode],
+        out: &mut Vec<Result<Option<Hit>, RayError>>,
+    ) -> Option<[Option<SceneHit>; PACKET]> {
+        debug_assert_eq!(self.mode, Mode::Local);
+        if items.len() > MAX_LEAF {
+            return None;
+        }
+        for (&o, &d) in origins.iter().zip(dirs) {
+            Ray::segment(o, d, 0.0, f32::INFINITY).check().ok()?;
+        }
+        // Each ray's entry into each box (∞: none), and the boxes some ray
+        // enters, nearest first; one box needs no order (a floor's pixels).
+        let inv = dirs.map(Vec3::recip);
+        let mut entries = [[f32::INFINITY; PACKET]; MAX_LEAF];
+        let mut order = [(0f32, 0usize); MAX_LEAF];
+        let mut k = 0;
+        for (n, item) in items.iter().enumerate() {
+            let b = Aabb {
+                min: item.min.into(),
+                max: item.max.into(),
+            };
+            if items.len() > 1 {
+                for j in 0..PACKET {
+                    if let Some((t, _)) = b.hit(origins[j], inv[j], 0.0, f32::INFINITY) {
+                        entries[n][j] = t;
+                    }
+                }
+            }
+            let first = entries[n].iter().fold(f32::INFINITY, |a, &t| a.min(t));
+            if first < f32::INFINITY || items.len() == 1 {
+                order[k] = (first, n);
+                k += 1;
+            }
+        }
+        let order = &mut order[..k];
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best = [None; PACKET];
+        let tmax = |b: &Option<SceneHit>| b.map_or(f32::INFINITY, |b| b.t);
+        for &(_, n) in order.iter() {
+            // Past every ray's closest hit so far (ties may still count).
+            if items.len() > 1 && (0..PACKET).all(|j| !(entries[n][j] <= tmax(&best[j]) * WIDEN)) {
+                continue;
+            }
+            let i = items[n].a as usize;
+            let mut rays = [Ray::new(Vec3::ZERO, Vec3::X); PACKET];
+            for j in 0..PACKET {
+                let l = self.local_ray(i, origins[j], dirs[j], 0.0, tmax(&best[j]))?;
+                if l.shift != 0.0 || l.scale != 1.0 {
+                    return None;
+                }
+                rays[j] = l.ray;
+            }
+            out.clear();
+            self.tracer(i, Accel::LineSpace).closest_hits(&rays, out);
+            for (b, h) in best.iter_mut().zip(out.drain(..)) {
+                if let Some(h) = h.ok()? {
+                    take(b, i, h);
+                }
+            }
+        }
+        Some(best)
     }
 
     /// [`World::closest_hit`] in local mode over the instances of `some`

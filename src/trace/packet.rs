@@ -18,10 +18,7 @@
 use crate::geom::{sheared_test, with_axes, AxisOrder};
 use crate::lanes::{F8, M8};
 
-use super::{setup, Eight, Hit, Mail, Ray, Setup, Tracer, LOOKUP_ERROR, MAIL_SLOTS};
-
-/// Rays per packet.
-pub(super) const PACKET: usize = 8;
+use super::{setup, Eight, Hit, Mail, Ray, Setup, Tracer, LOOKUP_ERROR, MAIL_SLOTS, PACKET};
 
 type L8 = [f32; PACKET];
 
