@@ -1,6 +1,7 @@
 //! Primary rays and hard shadows on the CPU (rayon): a pinhole camera, Lambert
 //! shading with one shadow ray per light that can light the point, and a
-//! linear RGB film written as PNG (sRGB) or EXR.
+//! linear RGB film written as PNG (sRGB) or EXR. Rows traced in full send
+//! their camera rays eight neighbours together.
 
 mod screen;
 pub mod stats;
