@@ -91,6 +91,9 @@ pub struct Probe {
     pub rounds: usize,
     /// [`crate::trace::walk_isa`].
     pub isa: &'static str,
+    /// Whether the rays were traced eight together
+    /// ([`Tracer::closest_hits`], [`Tracer::any_hits`]) rather than one by one.
+    pub together: bool,
 }
 
 /// What `lsbake tune` reports: the trials, fastest first, and the settings
@@ -104,12 +107,15 @@ pub struct Tuning {
 
 /// Bakes `mesh` at each of `candidates` into files in `dir` (removed
 /// afterwards) and measures them on camera `rays` (closest hits) and a
-/// shadow ray from every hit to a light above the mesh (any hits).
+/// shadow ray from every hit to a light above the mesh (any hits), one by
+/// one or, with `together`, eight together (the best setting may differ:
+/// packets share the upper levels' walk).
 pub fn tune(
     mesh: &TriMesh,
     candidates: &[Params],
     rays: Rays<'_>,
     rounds: usize,
+    together: bool,
     dir: &Path,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Tuning, TuneError> {
@@ -188,20 +194,31 @@ pub fn tune(
         .collect();
 
     let mut best = vec![(Duration::MAX, Duration::MAX); baked.len()];
+    let (mut hits_out, mut blocked_out) = (Vec::new(), Vec::new());
     for round in 0..rounds {
         on_step(&format!("tracing, round {} of {rounds}", round + 1));
         for (k, a) in baked.iter().enumerate() {
             let t = Tracer::new(a.view(), Accel::LineSpace);
+            hits_out.clear();
+            blocked_out.clear();
             let start = Instant::now();
-            let hits = camera
-                .iter()
-                .filter(|r| matches!(t.closest_hit(r), Ok(Some(_))))
-                .count();
+            let hits = if together {
+                t.closest_hits(&camera, &mut hits_out);
+                hits_out.iter().filter(|h| matches!(h, Ok(Some(_)))).count()
+            } else {
+                (camera.iter())
+                    .filter(|r| matches!(t.closest_hit(r), Ok(Some(_))))
+                    .count()
+            };
             let mid = Instant::now();
-            let blocked = shadow
-                .iter()
-                .filter(|r| matches!(t.any_hit(r), Ok(true)))
-                .count();
+            let blocked = if together {
+                t.any_hits(&shadow, &mut blocked_out);
+                blocked_out.iter().filter(|b| matches!(b, Ok(true))).count()
+            } else {
+                (shadow.iter())
+                    .filter(|r| matches!(t.any_hit(r), Ok(true)))
+                    .count()
+            };
             let end = Instant::now();
             best[k].0 = best[k].0.min(mid - start);
             best[k].1 = best[k].1.min(end - mid);
@@ -222,6 +239,7 @@ pub fn tune(
             shadow_rays: shadow.len(),
             rounds,
             isa: crate::trace::walk_isa(),
+            together,
         },
         trials,
         skipped,

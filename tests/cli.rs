@@ -165,6 +165,7 @@ fn tune_ranks_candidates_on_the_same_rays() {
     assert!(o.status.success(), "{}", text(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let r = &v["tuning"];
+    assert_eq!(r["probe"]["together"], false, "{r}");
     let trials = r["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 2, "{r}");
     let skipped = r["skipped"].as_array().unwrap();
@@ -245,6 +246,29 @@ fn tune_ranks_candidates_on_the_same_rays() {
         "{}",
         text(&o.stdout)
     );
+    // Eight together: the same rays, so the same hits and blocked rays.
+    let o = run(
+        LSBAKE,
+        &[
+            "tune",
+            KNOT,
+            "-c",
+            "6,2",
+            "--rounds",
+            "1",
+            "-q",
+            "--json",
+            "--together",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let t = &v["tuning"];
+    assert_eq!(t["probe"]["together"], true, "{t}");
+    for k in ["camera_hits", "shadow_blocked"] {
+        assert_eq!(t["trials"][0][k], a[k], "{k}");
+    }
     // The user's own rays instead of six views; a bad one is named by line.
     std::fs::write(&rays, "# two rays\n0 0 5 0 0 -1\n3 0 0 -1 0 0 0 10\n").unwrap();
     let o = run(

@@ -85,6 +85,10 @@ struct TuneArgs {
     /// Timing rounds; each candidate's best counts.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
     rounds: u32,
+    /// Trace the rays eight together, as `lsrender rays` and the renderer's
+    /// rows traced in full do, and rank by that.
+    #[arg(long)]
+    together: bool,
     /// Print the results as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -168,6 +172,7 @@ fn run_tune(a: TuneArgs) -> Result<String> {
         &candidates,
         rays,
         a.rounds as usize,
+        a.together,
         &dir,
         &mut |step| bar.set_message(step.to_string()),
     )
@@ -186,13 +191,18 @@ fn run_tune(a: TuneArgs) -> Result<String> {
     let mut o = String::new();
     writeln!(
         o,
-        "{}: {} camera rays ({}) and {} shadow rays, one thread ({}), each pass the best of {} interleaved rounds",
+        "{}: {} camera rays ({}) and {} shadow rays, {}, one thread ({}), each pass the best of {} interleaved rounds",
         a.mesh.display(),
         r.probe.camera_rays,
         a.rays
             .as_ref()
             .map_or("six views".into(), |f| format!("from {}", f.display())),
         r.probe.shadow_rays,
+        if r.probe.together {
+            "eight together"
+        } else {
+            "one by one"
+        },
         r.probe.isa,
         r.probe.rounds
     )?;
