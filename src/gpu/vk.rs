@@ -822,8 +822,9 @@ impl Context {
         self.max_groups
     }
 
-    /// Whether kernels keep 32- and 64-bit denormals, as the CPU does (see
-    /// [`device_modes`]); where not, a driver may flush them to zero.
+    /// Whether kernels keep 32- and 64-bit denormals, as the CPU does (the
+    /// kernels ask for it where the device offers it); where not, a driver
+    /// may flush them to zero.
     pub fn preserves_denormals(&self) -> bool {
         [32, 64]
             .iter()
