@@ -243,14 +243,16 @@ fn reused_pixels_equal_a_fresh_render_in_every_frame() {
 #[test]
 fn local_and_brute_agree_per_pixel_and_global_nearly() {
     let dir = tempfile::tempdir().unwrap();
-    for path in [
-        default_scene(),
-        transforms_scene(dir.path()),
-        grid_scene(dir.path()),
+    // 99 columns: rows end in a run of fewer than eight pixels.
+    for (path, (w, h)) in [
+        (default_scene(), (96, 72)),
+        (transforms_scene(dir.path()), (96, 72)),
+        (transforms_scene(dir.path()), (99, 37)),
+        (grid_scene(dir.path()), (96, 72)),
     ] {
-        let scene = load_sized(&path, 96, 72);
+        let scene = load_sized(&path, w, h);
         let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
-        assert!(brute.hits.iter().filter(|h| h.is_some()).count() > 96 * 72 / 4);
+        assert!(brute.hits.iter().filter(|h| h.is_some()).count() > (w * h / 4) as usize);
         assert!(brute.shadowed.iter().any(|&s| s));
         for tlas in [TlasKind::Bvh, TlasKind::List] {
             let local = render_at(&scene, Mode::Local, tlas, 0.0, Shadow::Exact);
@@ -272,6 +274,36 @@ fn local_and_brute_agree_per_pixel_and_global_nearly() {
             path.display()
         );
     }
+}
+
+/// Instances that coincide (one mesh, one transform) tie on every ray: the
+/// lower instance takes the hit, one by one and eight rays together alike.
+#[test]
+fn coinciding_instances_give_their_hits_to_the_lower_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let sphere = r#"(mesh: "sphere", transform: (translation: (1, 0, 0), scale: 1.5))"#;
+    let knot = r#"(mesh: "knot", transform: (translation: (-1, 0, 0), scale: 0.5))"#;
+    let text = format!(
+        r#"Scene(
+    camera: (eye: (0, 1, 7), target: (0, 0, 0), fov: 50, width: 83, height: 40),
+    lights: [Point(position: (3, 6, 5), intensity: 60)],
+    meshes: {{
+        "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 3),
+        "sphere": (path: "{meshes}/sphere.obj", n: 5, depth: 2),
+    }},
+    instances: [{sphere}, {knot}, {knot}, {sphere}, {knot}],
+)"#
+    );
+    let path = dir.path().join("twins.ron");
+    std::fs::write(&path, text).unwrap();
+    let scene = load(&path);
+    let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
+    let local = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
+    assert_same(&local, &brute, "coinciding instances: local vs brute");
+    let seen: std::collections::BTreeSet<u32> =
+        local.hits.iter().flatten().map(|&(i, _)| i).collect();
+    assert_eq!(seen, [0, 1].into(), "instances hit");
 }
 
 /// Writes an instance transform as an exact RON matrix.

@@ -331,6 +331,7 @@ fn trace(
                 (spans.len() <= screen::ROW_MAX).then_some((r, spans))
             });
             let mut among = [bytemuck::Zeroable::zeroed(); screen::PIXEL_MAX];
+            let mut cols = [0u32; screen::PIXEL_MAX];
             // A row that reuses nothing traces its camera rays first, eight
             // neighbours together where the boxes their rectangles name are
             // few enough (`None`: the pixel's own ray answers).
@@ -341,7 +342,7 @@ fn trace(
                 for (x, e) in eight.chunks_exact_mut(PACKET).enumerate() {
                     let x = x * PACKET;
                     let last = (x + PACKET - 1) as u32;
-                    let Some(n) = screen::covering(r, x as u32, last, &mut among) else {
+                    let Some(n) = screen::covering(r, x as u32, last, &mut among, &mut cols) else {
                         continue;
                     };
                     let rays: [(Vec3, Vec3); PACKET] =
@@ -350,6 +351,7 @@ fn trace(
                         &rays.map(|r| r.0),
                         &rays.map(|r| r.1),
                         &among[..n],
+                        &cols[..n],
                         &mut answers,
                     ) {
                         for (e, h) in e.iter_mut().zip(hits) {
@@ -407,10 +409,9 @@ fn trace(
                     None => {
                         let found = match found.or_else(|| eight.get(x).copied().flatten()) {
                             Some(found) => found,
-                            None => match row
-                                .as_deref()
-                                .and_then(|r| screen::covering(r, x as u32, x as u32, &mut among))
-                            {
+                            None => match row.as_deref().and_then(|r| {
+                                screen::covering(r, x as u32, x as u32, &mut among, &mut cols)
+                            }) {
                                 Some(k) => world.closest_hit_among(
                                     o,
                                     d,

@@ -87,14 +87,18 @@ pub(crate) fn row(
     Some(out)
 }
 
-/// The items of `row` whose rectangles cover any of the columns `x0..=x1`,
-/// or `None` if more than [`PIXEL_MAX`] do.
+/// The items of `row` whose rectangles cover any of the columns `x0..=x1`
+/// (at most 32), into `out`, with the columns each covers as bits of
+/// `cols` (bit `j`: column `x0 + j`), or `None` if more than [`PIXEL_MAX`]
+/// do.
 pub(crate) fn covering(
     row: &[(u32, u32, TlasNode)],
     x0: u32,
     x1: u32,
     out: &mut [TlasNode; PIXEL_MAX],
+    cols: &mut [u32; PIXEL_MAX],
 ) -> Option<usize> {
+    debug_assert!(x0 <= x1 && x1 - x0 < 32);
     let mut k = 0;
     for &(a, b, item) in row {
         if a <= x1 && x0 <= b {
@@ -102,6 +106,9 @@ pub(crate) fn covering(
                 return None;
             }
             out[k] = item;
+            // Columns a.max(x0) ..= b.min(x1), as bits from x0.
+            let (lo, hi) = (a.max(x0) - x0, b.min(x1) - x0);
+            cols[k] = (u32::MAX >> (31 - hi)) & (u32::MAX << lo);
             k += 1;
         }
     }

@@ -478,29 +478,40 @@ impl<'a> World<'a> {
     }
 
     /// [`World::closest_hit_among`] of eight rays from `origins` along
-    /// `dirs` (`t` from 0 on) together: each of `items` is traced for all
-    /// of them, as one packet in its frame where they make one (see
-    /// [`Tracer::closest_hits`]), so the answers are those of one by one.
-    /// `None` where one by one must answer: a ray is refused, or one needs
-    /// the f64 carry into a frame (see `local_ray`).
+    /// `dirs` (`t` from 0 on), each over the `items` whose bit `j` of
+    /// `cols` is set (its pixel's own items), together: each item is traced
+    /// for all eight as one packet in its frame where they make one (see
+    /// [`Tracer::closest_hits`]), and a ray takes an item's hit only where
+    /// one by one would have visited the item (its box entered, or the
+    /// pixel's only item), so the answers are those of one by one. `None`
+    /// where one by one must answer: a ray is refused, a ray cannot be
+    /// carried into an item's frame in f32 (see `local_ray`), or a frame's
+    /// tracer refuses a ray.
     pub fn closest_hits_among(
         &self,
         origins: &[Vec3; PACKET],
         dirs: &[Vec3; PACKET],
         items: &[TlasNode],
+        cols: &[u32],
         out: &mut Vec<Result<Option<Hit>, RayError>>,
     ) -> Option<[Option<SceneHit>; PACKET]> {
         debug_assert_eq!(self.mode, Mode::Local);
+        debug_assert_eq!(items.len(), cols.len());
         if items.len() > MAX_LEAF {
             return None;
         }
         for (&o, &d) in origins.iter().zip(dirs) {
             Ray::segment(o, d, 0.0, f32::INFINITY).check().ok()?;
         }
-        // Each ray's entry into each box (∞: none), and the boxes some ray
-        // enters, nearest first; one box needs no order (a floor's pixels).
+        // A pixel with one item visits it untested (entry −∞), as
+        // `tlas::closest_in` does; the others visit the boxes they enter,
+        // nearest first (the packets in the order of their nearest ray).
+        let alone = (0..PACKET)
+            .filter(|&j| cols.iter().filter(|&&c| c >> j & 1 != 0).count() == 1)
+            .fold(0u32, |m, j| m | 1 << j);
         let inv = dirs.map(Vec3::recip);
-        let mut entries = [[f32::INFINITY; PACKET]; MAX_LEAF];
+        let mut entries = [[f32::NEG_INFINITY; PACKET]; MAX_LEAF];
+        let mut visits = [0u32; MAX_LEAF];
         let mut order = [(0f32, 0usize); MAX_LEAF];
         let mut k = 0;
         for (n, item) in items.iter().enumerate() {
@@ -508,15 +519,18 @@ impl<'a> World<'a> {
                 min: item.min.into(),
                 max: item.max.into(),
             };
-            if items.len() > 1 {
-                for j in 0..PACKET {
-                    if let Some((t, _)) = b.hit(origins[j], inv[j], 0.0, f32::INFINITY) {
-                        entries[n][j] = t;
-                    }
+            for j in (0..PACKET).filter(|&j| cols[n] >> j & 1 != 0) {
+                if alone >> j & 1 != 0 {
+                    visits[n] |= 1 << j;
+                } else if let Some((t, _)) = b.hit(origins[j], inv[j], 0.0, f32::INFINITY) {
+                    entries[n][j] = t;
+                    visits[n] |= 1 << j;
                 }
             }
-            let first = entries[n].iter().fold(f32::INFINITY, |a, &t| a.min(t));
-            if first < f32::INFINITY || items.len() == 1 {
+            if visits[n] != 0 {
+                let first = (0..PACKET)
+                    .filter(|&j| visits[n] >> j & 1 != 0)
+                    .fold(f32::INFINITY, |a, j| a.min(entries[n][j]));
                 order[k] = (first, n);
                 k += 1;
             }
@@ -526,8 +540,11 @@ impl<'a> World<'a> {
         let mut best = [None; PACKET];
         let tmax = |b: &Option<SceneHit>| b.map_or(f32::INFINITY, |b| b.t);
         for &(_, n) in order.iter() {
-            // Past every ray's closest hit so far (ties may still count).
-            if items.len() > 1 && (0..PACKET).all(|j| !(entries[n][j] <= tmax(&best[j]) * WIDEN)) {
+            // Not past a ray's closest hit so far (ties may still count).
+            let live = (0..PACKET)
+                .filter(|&j| visits[n] >> j & 1 != 0 && entries[n][j] <= tmax(&best[j]) * WIDEN)
+                .fold(0u32, |m, j| m | 1 << j);
+            if live == 0 {
                 continue;
             }
             let i = items[n].a as usize;
@@ -541,9 +558,9 @@ impl<'a> World<'a> {
             }
             out.clear();
             self.tracer(i, Accel::LineSpace).closest_hits(&rays, out);
-            for (b, h) in best.iter_mut().zip(out.drain(..)) {
-                if let Some(h) = h.ok()? {
-                    take(b, i, h);
+            for (j, h) in out.drain(..).enumerate() {
+                if let (Some(h), true) = (h.ok()?, live >> j & 1 != 0) {
+                    take(&mut best[j], i, h);
                 }
             }
         }
