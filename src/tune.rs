@@ -94,6 +94,9 @@ pub struct Probe {
     /// Whether the rays were traced eight together
     /// ([`Tracer::closest_hits`], [`Tracer::any_hits`]) rather than one by one.
     pub together: bool,
+    /// Of the camera and shadow rays, how many went in packets (the rest,
+    /// and all where the CPU lacks x86-64-v3, one by one).
+    pub packed: usize,
 }
 
 /// What `lsbake tune` reports: the trials, fastest first, and the settings
@@ -194,7 +197,10 @@ pub fn tune(
         .collect();
 
     let mut best = vec![(Duration::MAX, Duration::MAX); baked.len()];
-    let (mut hits_out, mut blocked_out) = (Vec::new(), Vec::new());
+    // Sized before the timing, so that no round pays for their growth.
+    let mut hits_out = Vec::with_capacity(camera.len());
+    let mut blocked_out = Vec::with_capacity(shadow.len());
+    let mut packed = 0;
     for round in 0..rounds {
         on_step(&format!("tracing, round {} of {rounds}", round + 1));
         for (k, a) in baked.iter().enumerate() {
@@ -203,7 +209,7 @@ pub fn tune(
             blocked_out.clear();
             let start = Instant::now();
             let hits = if together {
-                t.closest_hits(&camera, &mut hits_out);
+                packed = t.closest_hits(&camera, &mut hits_out);
                 hits_out.iter().filter(|h| matches!(h, Ok(Some(_)))).count()
             } else {
                 (camera.iter())
@@ -212,7 +218,7 @@ pub fn tune(
             };
             let mid = Instant::now();
             let blocked = if together {
-                t.any_hits(&shadow, &mut blocked_out);
+                packed += t.any_hits(&shadow, &mut blocked_out);
                 blocked_out.iter().filter(|b| matches!(b, Ok(true))).count()
             } else {
                 (shadow.iter())
@@ -240,6 +246,7 @@ pub fn tune(
             rounds,
             isa: crate::trace::walk_isa(),
             together,
+            packed,
         },
         trials,
         skipped,

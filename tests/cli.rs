@@ -266,6 +266,13 @@ fn tune_ranks_candidates_on_the_same_rays() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let t = &v["tuning"];
     assert_eq!(t["probe"]["together"], true, "{t}");
+    // Packets form where the walk runs x86-64-v3 (six views of the knot).
+    let packed = t["probe"]["packed"].as_u64().unwrap();
+    if t["probe"]["isa"] == "x86-64-v3" {
+        assert!(packed > 6 * 160 * 120 / 2, "{t}");
+    } else {
+        assert_eq!(packed, 0, "{t}");
+    }
     for k in ["camera_hits", "shadow_blocked"] {
         assert_eq!(t["trials"][0][k], a[k], "{k}");
     }

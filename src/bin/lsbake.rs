@@ -85,8 +85,9 @@ struct TuneArgs {
     /// Timing rounds; each candidate's best counts.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
     rounds: u32,
-    /// Trace the rays eight together, as `lsrender rays` and the renderer's
-    /// rows traced in full do, and rank by that.
+    /// Trace the rays eight together, as `lsrender rays` does (and the
+    /// renderer, for the camera rays of frames traced in full), and rank by
+    /// that.
     #[arg(long)]
     together: bool,
     /// Print the results as JSON on stdout.
@@ -199,9 +200,13 @@ fn run_tune(a: TuneArgs) -> Result<String> {
             .map_or("six views".into(), |f| format!("from {}", f.display())),
         r.probe.shadow_rays,
         if r.probe.together {
-            "eight together"
+            format!(
+                "eight together ({} of {} in packets)",
+                r.probe.packed,
+                r.probe.camera_rays + r.probe.shadow_rays
+            )
         } else {
-            "one by one"
+            "one by one".to_string()
         },
         r.probe.isa,
         r.probe.rounds
