@@ -665,11 +665,20 @@ mod tests {
         }
     }
 
+    /// Whether the eight-lane tests can run here (else says they are skipped).
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_here() -> bool {
+        let yes = std::arch::is_x86_feature_detected!("avx2");
+        if !yes {
+            crate::test_skipped("eight-lane tests: no AVX2 here");
+        }
+        yes
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn eight_lanes_load_and_transpose() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            crate::test_skipped("eight-lane tests: no AVX2 here");
+        if !avx2_here() {
             return;
         }
         let a: [f32; 32] = std::array::from_fn(|i| i as f32);
@@ -692,8 +701,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn eight_lanes_reduce_select_and_round() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            crate::test_skipped("eight-lane tests: no AVX2 here");
+        if !avx2_here() {
             return;
         }
         // SAFETY: the CPU runs AVX2.

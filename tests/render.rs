@@ -107,7 +107,6 @@ fn transforms_scene(dir: &Path) -> PathBuf {
 /// 125 instances in a 5 × 5 × 5 grid, each scaled, turned or mirrored its
 /// own way: enough that the top level is a tree of several levels.
 fn grid_scene(dir: &Path) -> PathBuf {
-    let meshes = format!("{ROOT}/scenes/meshes");
     let mut instances = String::new();
     for i in 0..125 {
         let (x, y, z) = (i % 5, (i / 5) % 5, i / 25);
@@ -126,21 +125,40 @@ fn grid_scene(dir: &Path) -> PathBuf {
             17 * i
         );
     }
+    knots_and_spheres(
+        &dir.join("grid.ron"),
+        "eye: (1.5, 2.5, 8), target: (0, 0, 0), fov: 45, width: 64, height: 48",
+        "(4, 6, 5)",
+        [(4, 2), (4, 2)],
+        &instances,
+    )
+}
+
+/// Writes a scene of the bundled knot and sphere (`params`: their n, d)
+/// at `path`, lit by one point light.
+fn knots_and_spheres(
+    path: &Path,
+    camera: &str,
+    light: &str,
+    params: [(u32, u32); 2],
+    instances: &str,
+) -> PathBuf {
+    let meshes = format!("{ROOT}/scenes/meshes");
+    let [(kn, kd), (sn, sd)] = params;
     let text = format!(
         r#"Scene(
-    camera: (eye: (1.5, 2.5, 8), target: (0, 0, 0), fov: 45, width: 64, height: 48),
-    lights: [Point(position: (4, 6, 5), intensity: 60)],
+    camera: ({camera}),
+    lights: [Point(position: {light}, intensity: 60)],
     meshes: {{
-        "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 2),
-        "sphere": (path: "{meshes}/sphere.obj", n: 4, depth: 2),
+        "knot": (path: "{meshes}/torus-knot.obj", n: {kn}, depth: {kd}),
+        "sphere": (path: "{meshes}/sphere.obj", n: {sn}, depth: {sd}),
     }},
     instances: [
 {instances}    ],
 )"#
     );
-    let p = dir.join("grid.ron");
-    std::fs::write(&p, text).unwrap();
-    p
+    std::fs::write(path, text).unwrap();
+    path.to_path_buf()
 }
 
 fn default_scene() -> PathBuf {
@@ -281,22 +299,15 @@ fn local_and_brute_agree_per_pixel_and_global_nearly() {
 #[test]
 fn coinciding_instances_give_their_hits_to_the_lower_one() {
     let dir = tempfile::tempdir().unwrap();
-    let meshes = format!("{ROOT}/scenes/meshes");
     let sphere = r#"(mesh: "sphere", transform: (translation: (1, 0, 0), scale: 1.5))"#;
     let knot = r#"(mesh: "knot", transform: (translation: (-1, 0, 0), scale: 0.5))"#;
-    let text = format!(
-        r#"Scene(
-    camera: (eye: (0, 1, 7), target: (0, 0, 0), fov: 50, width: 83, height: 40),
-    lights: [Point(position: (3, 6, 5), intensity: 60)],
-    meshes: {{
-        "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 3),
-        "sphere": (path: "{meshes}/sphere.obj", n: 5, depth: 2),
-    }},
-    instances: [{sphere}, {knot}, {knot}, {sphere}, {knot}],
-)"#
+    let path = knots_and_spheres(
+        &dir.path().join("twins.ron"),
+        "eye: (0, 1, 7), target: (0, 0, 0), fov: 50, width: 83, height: 40",
+        "(3, 6, 5)",
+        [(4, 3), (5, 2)],
+        &format!("{sphere},\n{knot},\n{knot},\n{sphere},\n{knot},\n"),
     );
-    let path = dir.path().join("twins.ron");
-    std::fs::write(&path, text).unwrap();
     let scene = load(&path);
     let brute = render_at(&scene, Mode::Brute, TlasKind::Bvh, 0.0, Shadow::Exact);
     let local = render_at(&scene, Mode::Local, TlasKind::Bvh, 0.0, Shadow::Exact);
