@@ -144,10 +144,11 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
 /// The frames of an animation of one world seen by one camera, each
 /// rendered after the last. With `reuse`, a frame takes from the one
 /// before what no moving instance can have changed: a pixel's hit where
-/// no moving instance's box (last frame's or this one's) is on its camera
-/// ray (its screen rectangle misses the pixel, or the top level's own slab
-/// test the box), else, where that hit was on a static instance, it traces
-/// only the moving instances, up to the hit; a shadow decision of the same
+/// no moving instance's screen rectangle (last frame's or this one's)
+/// covers the pixel, else, where that hit was on a static instance, it
+/// traces only the moving instances, up to the hit (their top level turns
+/// away a ray that misses their boxes now; a box it met only last frame
+/// held no nearer hit then); a shadow decision of the same
 /// lit point where no moving box is on the shadow ray, else, where the
 /// light was reached, it traces only the moving instances. Static
 /// instances answer every ray as they did, and ties go to the lower
@@ -183,7 +184,9 @@ struct Reuse<'a> {
     prev: &'a Kept,
     /// The moving instances' screen rectangles, then and now.
     rects: Vec<[u32; 4]>,
-    /// A top level over their boxes, each the union of then and now.
+    /// A top level over their boxes, each the union of then and now, for
+    /// shadow rays (a camera ray in a rectangle goes straight to `now`:
+    /// the slab tests here would only repeat its top level's).
     blockers: Tlas,
     /// The moving instances now.
     now: Instances,
@@ -376,7 +379,6 @@ fn trace(
                     if !spans
                         .iter()
                         .any(|&(x0, x1)| (x0..=x1).contains(&(x as u32)))
-                        || !r.blockers.any(o, d, 0.0, f32::INFINITY, |_| true)
                     {
                         // No moving box, then or now, is on the camera ray.
                         reused += 1;
