@@ -138,7 +138,7 @@ impl World<'_> {
 
 /// Renders one frame of `world` as seen by `camera`.
 pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
-    Ok(trace(world, camera, shadow, None, false)?.frame)
+    Ok(trace(world, camera, shadow, None, false, None)?.frame)
 }
 
 /// The frames of an animation of one world seen by one camera, each
@@ -159,6 +159,11 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
 pub struct Sequence {
     reuse: bool,
     last: Option<Kept>,
+    /// The frame before `last`, whose buffers the next frame overwrites:
+    /// fresh ones, zeroed on one thread (and page-faulted in, in the first
+    /// frames), cost a reusing frame of the dynamic scenes 1.3–2.1 ms of
+    /// its 47–52 (2 threads, a slow phase), and half the page faults.
+    spare: Option<Kept>,
 }
 
 /// A frame and what the next one needs to reuse its pixels.
@@ -194,7 +199,11 @@ struct Reuse<'a> {
 
 impl Sequence {
     pub fn new(reuse: bool) -> Sequence {
-        Sequence { reuse, last: None }
+        Sequence {
+            reuse,
+            last: None,
+            spare: None,
+        }
     }
 
     /// Whether frames of `world` after the first reuse pixels: asked
@@ -210,7 +219,9 @@ impl Sequence {
         let prev = self.last.take().filter(|k| {
             reuses && k.lit.len() == k.frame.hits.len() && k.camera == *camera && k.shadow == shadow
         });
-        let kept = trace(world, camera, shadow, prev.as_ref(), reuses)?;
+        let spare = self.spare.take();
+        let kept = trace(world, camera, shadow, prev.as_ref(), reuses, spare)?;
+        self.spare = prev;
         Ok(&self.last.insert(kept).frame)
     }
 }
@@ -244,26 +255,33 @@ fn towards(light: &Light, origin: Vec3) -> Option<(Vec3, f32, Vec3)> {
 /// Renders a frame, copying from `prev` (the frame before, same camera,
 /// lights and shadow mode) what [`Sequence`] allows; with `keep`, also
 /// each pixel's lit point, which only a next frame that reuses needs
-/// (writing it costs a frame about 1%).
+/// (writing it costs a frame about 1%). The frame is written over the
+/// buffers of `spare` where given (a frame no longer needed).
 fn trace(
     world: &World,
     camera: &Camera,
     shadow: Shadow,
     prev: Option<&Kept>,
     keep: bool,
+    spare: Option<Kept>,
 ) -> Result<Kept> {
     let scene = world.scene();
     let cam = Pinhole::new(camera);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let nl = scene.lights.len();
-    let mut color = vec![Vec3::ZERO; w * h];
-    let mut hits = vec![None; w * h];
+    let (mut color, mut hits, mut lit, mut shadowed) = spare.map_or_else(Default::default, |s| {
+        (s.frame.color, s.frame.hits, s.lit, s.frame.shadowed)
+    });
+    // Every pixel's colour is written, its hit and shadow decisions per
+    // row (below), its lit point where it has a hit (the only ones read).
+    color.resize(w * h, Vec3::ZERO);
+    hits.resize(w * h, None);
     // Not kept: one placeholder per row keeps the rows zipped.
     let lit_row = if keep { w } else { 1 };
-    let mut lit = vec![Lit::default(); lit_row * h];
+    lit.resize(lit_row * h, Lit::default());
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
-    let mut shadowed = vec![false; w * h * nl.max(1)];
+    shadowed.resize(w * h * nl.max(1), false);
     // Camera rays go to the few boxes their pixels' rectangles name (local
     // mode with the BVH; the list stays the thesis's method as it was).
     let culling =
@@ -319,6 +337,8 @@ fn trace(
         .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
         .map(|(y, (((color, hits), lit), shadowed))| {
+            hits.fill(None);
+            shadowed.fill(false);
             let (mut shadow_rays, mut reused, mut reused_shadow) = (0u64, 0u64, 0u64);
             let mut last: Option<(u32, DAffine3)> = None;
             let row = culling
