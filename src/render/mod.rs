@@ -274,14 +274,14 @@ fn trace(
     });
     // Every pixel's colour is written, its hit and shadow decisions per
     // row (below), its lit point where it has a hit (the only ones read).
-    color.resize(w * h, Vec3::ZERO);
-    hits.resize(w * h, None);
+    sized(&mut color, w * h, Vec3::ZERO);
+    sized(&mut hits, w * h, None);
     // Not kept: one placeholder per row keeps the rows zipped.
     let lit_row = if keep { w } else { 1 };
-    lit.resize(lit_row * h, Lit::default());
+    sized(&mut lit, lit_row * h, Lit::default());
     // One row of shadow decisions per image row; without lights a row of
     // `w` placeholders keeps the rows zipped, and is dropped afterwards.
-    shadowed.resize(w * h * nl.max(1), false);
+    sized(&mut shadowed, w * h * nl.max(1), false);
     // Camera rays go to the few boxes their pixels' rectangles name (local
     // mode with the BVH; the list stays the thesis's method as it was).
     let culling =
@@ -525,6 +525,18 @@ fn trace(
         lit: if keep { lit } else { Vec::new() },
         moving,
     })
+}
+
+/// Resizes `v` to `n` elements (new ones `x`); one that must grow is built
+/// anew in parallel: the first write to each page faults it in, which on
+/// one thread cost a 640×480 frame's setup 12–15 ms (5.6–11 ms on two).
+fn sized<T: Clone + Send + Sync>(v: &mut Vec<T>, n: usize, x: T) {
+    if v.capacity() < n {
+        *v = Vec::new();
+        v.par_extend(rayon::iter::repeat_n(x, n));
+    } else {
+        v.resize(n, x);
+    }
 }
 
 /// Linear → sRGB-encoded 8-bit.
