@@ -138,7 +138,7 @@ impl World<'_> {
 
 /// Renders one frame of `world` as seen by `camera`.
 pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
-    Ok(trace(world, camera, shadow, None, false, None)?.frame)
+    Ok(trace(world, camera, shadow, false, None, false)?.frame)
 }
 
 /// The frames of an animation of one world seen by one camera, each
@@ -158,12 +158,12 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
 /// mode must stay the same (a change turns reuse off for that frame).
 pub struct Sequence {
     reuse: bool,
+    /// The last frame. The next is written over it: in place where it
+    /// reuses it (a pixel that nothing changed is not written at all),
+    /// else as a fresh frame in its buffers (new ones, zeroed on one thread
+    /// and page-faulted in, cost a reusing frame of the dynamic scenes
+    /// 1.3–2.1 ms of its 47–52 on 2 threads, in a slow phase).
     last: Option<Kept>,
-    /// The frame before `last`, whose buffers the next frame overwrites:
-    /// fresh ones, zeroed on one thread (and page-faulted in, in the first
-    /// frames), cost a reusing frame of the dynamic scenes 1.3–2.1 ms of
-    /// its 47–52 (2 threads, a slow phase), and half the page faults.
-    spare: Option<Kept>,
 }
 
 /// A frame and what the next one needs to reuse its pixels.
@@ -183,10 +183,10 @@ struct Moving {
     rect: Option<[u32; 4]>,
 }
 
-/// What a frame reuses of the one before: what moved can only have
-/// changed the rays that meet a moving instance's box, then or now.
-struct Reuse<'a> {
-    prev: &'a Kept,
+/// What a frame needs to reuse the one before (whose pixels it is written
+/// over): what moved can only have changed the rays that meet a moving
+/// instance's box, then or now.
+struct Reuse {
     /// The moving instances' screen rectangles, then and now.
     rects: Vec<[u32; 4]>,
     /// A top level over their boxes, each the union of then and now, for
@@ -199,11 +199,7 @@ struct Reuse<'a> {
 
 impl Sequence {
     pub fn new(reuse: bool) -> Sequence {
-        Sequence {
-            reuse,
-            last: None,
-            spare: None,
-        }
+        Sequence { reuse, last: None }
     }
 
     /// Whether frames of `world` after the first reuse pixels: asked
@@ -216,12 +212,11 @@ impl Sequence {
     /// the next call.
     pub fn render(&mut self, world: &World, camera: &Camera, shadow: Shadow) -> Result<&Frame> {
         let reuses = self.reuses(world);
-        let prev = self.last.take().filter(|k| {
+        let last = self.last.take();
+        let usable = last.as_ref().is_some_and(|k| {
             reuses && k.lit.len() == k.frame.hits.len() && k.camera == *camera && k.shadow == shadow
         });
-        let spare = self.spare.take();
-        let kept = trace(world, camera, shadow, prev.as_ref(), reuses, spare)?;
-        self.spare = prev;
+        let kept = trace(world, camera, shadow, reuses, last, usable)?;
         Ok(&self.last.insert(kept).frame)
     }
 }
@@ -252,28 +247,37 @@ fn towards(light: &Light, origin: Vec3) -> Option<(Vec3, f32, Vec3)> {
     }
 }
 
-/// Renders a frame, copying from `prev` (the frame before, same camera,
-/// lights and shadow mode) what [`Sequence`] allows; with `keep`, also
-/// each pixel's lit point, which only a next frame that reuses needs
-/// (writing it costs a frame about 1%). The frame is written over the
-/// buffers of `spare` where given (a frame no longer needed).
+/// Renders a frame over the buffers of `old` (a frame no longer needed);
+/// with `reuse`, `old` is the frame before (same camera, lights and shadow
+/// mode), and the new one keeps of it what [`Sequence`] allows, writing
+/// only the pixels that change. With `keep`, each pixel's lit point is
+/// kept too, which only a next frame that reuses needs (writing it costs a
+/// frame about 1%).
 fn trace(
     world: &World,
     camera: &Camera,
     shadow: Shadow,
-    prev: Option<&Kept>,
     keep: bool,
-    spare: Option<Kept>,
+    old: Option<Kept>,
+    reuse: bool,
 ) -> Result<Kept> {
     let scene = world.scene();
     let cam = Pinhole::new(camera);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let nl = scene.lights.len();
-    let (mut color, mut hits, mut lit, mut shadowed) = spare.map_or_else(Default::default, |s| {
-        (s.frame.color, s.frame.hits, s.lit, s.frame.shadowed)
-    });
-    // Every pixel's colour is written, its hit and shadow decisions per
-    // row (below), its lit point where it has a hit (the only ones read).
+    let (mut color, mut hits, mut lit, mut shadowed, was_moving) =
+        old.map_or_else(Default::default, |o| {
+            (
+                o.frame.color,
+                o.frame.hits,
+                o.lit,
+                o.frame.shadowed,
+                o.moving,
+            )
+        });
+    // A fresh frame writes every pixel's colour, its hit and shadow
+    // decisions per row (below), its lit point where it has a hit (the
+    // only ones read); one that reuses writes what changes.
     sized(&mut color, w * h, Vec3::ZERO);
     sized(&mut hits, w * h, None);
     // Not kept: one placeholder per row keeps the rows zipped.
@@ -306,30 +310,24 @@ fn trace(
         })
         .unwrap_or_default();
     // A frame of the same world (the same instances move) with the BVH.
-    let reuse = prev
-        .filter(|p| {
-            culling.is_some()
-                && p.moving
-                    .iter()
-                    .map(|m| m.id)
-                    .eq(moving.iter().map(|m| m.id))
-        })
-        .map(|p| {
-            // A ray that enters a box then or now enters their union (the
-            // slab test is monotone).
-            let unions: Vec<Aabb> = (p.moving.iter().zip(&moving))
-                .map(|(a, b)| a.bounds.union(b.bounds))
-                .collect();
-            let now: Vec<Aabb> = moving.iter().map(|m| m.bounds).collect();
-            Reuse {
-                prev: p,
-                rects: (p.moving.iter().chain(&moving))
-                    .filter_map(|m| m.rect)
-                    .collect(),
-                blockers: Tlas::build(TlasKind::Bvh, &unions),
-                now: Instances::new(moving.iter().map(|m| m.id).collect(), &now),
-            }
-        });
+    let reuse = (reuse
+        && culling.is_some()
+        && (was_moving.iter().map(|m| m.id)).eq(moving.iter().map(|m| m.id)))
+    .then(|| {
+        // A ray that enters a box then or now enters their union (the
+        // slab test is monotone).
+        let unions: Vec<Aabb> = (was_moving.iter().zip(&moving))
+            .map(|(a, b)| a.bounds.union(b.bounds))
+            .collect();
+        let now: Vec<Aabb> = moving.iter().map(|m| m.bounds).collect();
+        Reuse {
+            rects: (was_moving.iter().chain(&moving))
+                .filter_map(|m| m.rect)
+                .collect(),
+            blockers: Tlas::build(TlasKind::Bvh, &unions),
+            now: Instances::new(moving.iter().map(|m| m.id).collect(), &now),
+        }
+    });
     let rows = color
         .par_chunks_mut(w)
         .zip(hits.par_chunks_mut(w))
@@ -337,8 +335,10 @@ fn trace(
         .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
         .map(|(y, (((color, hits), lit), shadowed))| {
-            hits.fill(None);
-            shadowed.fill(false);
+            if reuse.is_none() {
+                hits.fill(None);
+                shadowed.fill(false);
+            }
             let (mut shadow_rays, mut reused, mut reused_shadow) = (0u64, 0u64, 0u64);
             let mut last: Option<(u32, DAffine3)> = None;
             let row = culling
@@ -385,15 +385,14 @@ fn trace(
             }
             for x in 0..w {
                 let (o, d) = cam.ray(x as u32, y as u32);
-                let k = y * w + x;
                 // The previous frame's hit and lit point where this pixel
                 // still sees them (its shadow decisions are then reused per
                 // light), or the camera ray's answer where only moving
                 // instances needed tracing.
                 let (mut kept, mut found, mut before) = (None, None, None);
                 if let Some((r, spans)) = &spans {
-                    let p = r.prev;
-                    let (was, l) = (p.frame.hits[k], p.lit[k]);
+                    // The frame before's, which this one is written over.
+                    let (was, l) = (hits[x], lit[x]);
                     let was_static =
                         was.is_none_or(|(i, _)| scene.instances[i as usize].motion.is_none());
                     if !spans
@@ -419,15 +418,13 @@ fn trace(
                         }
                     }
                     if matches!(kept, Some(Some(_))) {
-                        before = Some((r, k));
+                        before = Some(r);
                     }
                 }
                 let ((instance, prim), l) = match kept {
                     Some(Some(kept)) => kept,
-                    Some(None) => {
-                        color[x] = scene.background;
-                        continue;
-                    }
+                    // The background, as in the frame before.
+                    Some(None) => continue,
                     None => {
                         let found = match found.or_else(|| eight.get(x).copied().flatten()) {
                             Some(found) => found,
@@ -446,6 +443,8 @@ fn trace(
                         };
                         let Some(hit) = found else {
                             color[x] = scene.background;
+                            hits[x] = None;
+                            shadowed[x * nl..(x + 1) * nl].fill(false);
                             continue;
                         };
                         let m = match last {
@@ -462,18 +461,26 @@ fn trace(
                         ((hit.instance, hit.prim), l)
                     }
                 };
-                hits[x] = Some((instance, prim));
-                if keep {
-                    lit[x] = l;
+                // A pixel that keeps its hit and lit point keeps its colour
+                // unless a shadow decision is traced anew.
+                let mut changed = before.is_none();
+                if changed {
+                    hits[x] = Some((instance, prim));
+                    if keep {
+                        lit[x] = l;
+                    }
                 }
                 let albedo = scene.materials[scene.instances[instance as usize].material as usize];
                 let mut c = albedo * scene.ambient;
                 for (li, light) in scene.lights.iter().enumerate() {
+                    let slot = x * nl + li;
                     let Some((to_light, tmax, light_in)) = towards(light, l.origin) else {
+                        shadowed[slot] = false;
                         continue;
                     };
                     let cos = l.normal.dot(to_light.normalize_or_zero());
                     if cos <= 0.0 {
+                        shadowed[slot] = false;
                         continue;
                     }
                     let q = (l.origin, to_light, 0.0, tmax);
@@ -481,26 +488,29 @@ fn trace(
                     // answer stands where no moving box is on it, and where
                     // it was lit only a moving instance can block it now.
                     let blocked = match before {
-                        Some((r, k)) if !r.blockers.any(q.0, q.1, q.2, q.3, |_| true) => {
+                        Some(r) if !r.blockers.any(q.0, q.1, q.2, q.3, |_| true) => {
                             reused_shadow += 1;
-                            r.prev.frame.shadowed[k * nl + li]
+                            shadowed[slot]
                         }
-                        Some((r, k)) if !r.prev.frame.shadowed[k * nl + li] => {
+                        Some(r) if !shadowed[slot] => {
                             shadow_rays += 1;
+                            changed = true;
                             world.occluded_of(&r.now, q.0, q.1, q.2, q.3, shadow)?
                         }
                         _ => {
                             shadow_rays += 1;
+                            changed = true;
                             world.occluded(q.0, q.1, q.2, q.3, shadow)?
                         }
                     };
-                    if blocked {
-                        shadowed[x * nl + li] = true;
-                    } else {
+                    shadowed[slot] = blocked;
+                    if !blocked {
                         c += albedo * light_in * cos;
                     }
                 }
-                color[x] = c;
+                if changed {
+                    color[x] = c;
+                }
             }
             Ok::<_, anyhow::Error>([shadow_rays, reused, reused_shadow])
         })
@@ -551,10 +561,11 @@ fn srgb8(x: f32) -> u8 {
 }
 
 /// About the peak memory a `w`×`h` render needs: per pixel about 31 bytes
-/// for one PNG frame, 55 with EXR, and 106 for frames that reuse the one
-/// before (peak RSS at 1024² and 2048², default scene), rounded up.
+/// for one PNG frame, 55 with EXR (peak RSS at 1024² and 2048², default
+/// scene), and 58 for PNG frames that reuse the one before (written over
+/// it: `scenes/dynamic-bunnies.ron`), rounded up.
 pub fn frame_memory(w: u32, h: u32, reuse: bool, exr: bool) -> u64 {
-    let per_pixel = if reuse { 112 } else { 36 } + if exr { 28 } else { 0 };
+    let per_pixel = if reuse { 60 } else { 36 } + if exr { 28 } else { 0 };
     u64::from(w) * u64::from(h) * per_pixel
 }
 
@@ -665,8 +676,8 @@ mod tests {
         let e = check_frame_memory(32768, 32768, false, false, Some(16 * gib)).unwrap_err();
         assert!(format!("{e}").contains("lower the resolution"), "{e}");
         assert!(check_frame_memory(32768, 32768, false, false, None).is_ok());
-        // Frames that reuse the one before need about three times as much.
-        assert!(check_frame_memory(8192, 8192, false, false, Some(4 * gib)).is_ok());
-        assert!(check_frame_memory(8192, 8192, true, false, Some(4 * gib)).is_err());
+        // Frames that reuse the one before need about twice as much.
+        assert!(check_frame_memory(8192, 8192, false, false, Some(3 * gib)).is_ok());
+        assert!(check_frame_memory(8192, 8192, true, false, Some(3 * gib)).is_err());
     }
 }
