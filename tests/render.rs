@@ -171,9 +171,14 @@ fn assert_same(a: &Frame, b: &Frame, what: &str) {
     assert_eq!(d, FrameDiff::default(), "{what}: pixels differ");
 }
 
+/// The crowd's lights: one of them reaches only part of it.
+const CROWD_LIGHTS: &str = "Point(position: (2, 6, 4), intensity: 50), \
+    Directional(direction: (-0.4, -1, -0.3), intensity: 1), \
+    Point(position: (-3, 2, 0), intensity: 20, range: 4)";
+
 /// A crowd of 20 moving instances over a static floor with three static
-/// ones and two lights (more moving rectangles than a row may hold).
-fn crowd_scene(dir: &Path) -> PathBuf {
+/// ones and `lights` (more moving rectangles than a row may hold).
+fn crowd_scene(dir: &Path, lights: &str) -> PathBuf {
     let meshes = format!("{ROOT}/scenes/meshes");
     let mut instances = vec![r#"(mesh: "plane", transform: (scale: (8, 1, 8)))"#.to_string()];
     for i in 0..20 {
@@ -193,15 +198,58 @@ fn crowd_scene(dir: &Path) -> PathBuf {
         r#"Scene(
     camera: (eye: (0, 4, 9), target: (0, 0.5, -1), width: 64, height: 48),
     frames: 8,
-    lights: [Point(position: (2, 6, 4), intensity: 50), Directional(direction: (-0.4, -1, -0.3), intensity: 1)],
+    lights: [{lights}],
     meshes: {{ "knot": (path: "{meshes}/torus-knot.obj", n: 4, depth: 2), "sphere": (path: "{meshes}/sphere.obj", n: 4, depth: 2), "plane": (path: "{meshes}/plane.obj", n: 5, depth: 1) }},
     instances: [{}],
 )"#,
         instances.join(",\n")
     );
-    let p = dir.join("crowd.ron");
+    let p = dir.join(format!("crowd-{}.ron", lights.len()));
     std::fs::write(&p, text).unwrap();
     p
+}
+
+/// Frames a sequence cannot reuse (the camera or the shadow mode changed,
+/// or reuse is off) are written over the last one's buffers, of another
+/// size too: they equal a fresh render as well, with lights and without,
+/// and so do the frames that reuse them.
+#[test]
+fn frames_written_over_other_frames_equal_fresh_renders() {
+    let dir = tempfile::tempdir().unwrap();
+    let modes = common::shadow_modes();
+    for lights in [CROWD_LIGHTS, ""] {
+        let scene = load_sized(&crowd_scene(dir.path(), lights), 64, 48);
+        let mut small = scene.camera;
+        (small.width, small.height) = (40, 30);
+        for reuse in [true, false] {
+            let mut world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+            // Solid shafts serve that mode and leave the others as they are.
+            world.prepare(modes[2]);
+            let mut seq = render::Sequence::new(reuse);
+            let mut reused = 0;
+            for k in 0..scene.frames {
+                if k > 0 {
+                    world.update(k as f64, None).unwrap();
+                }
+                // Small at frames 1 and 5; the mode changes at 3 and 6.
+                let cam = if k % 4 == 1 { small } else { scene.camera };
+                let shadow = modes[(k as usize / 3) % 3];
+                let fresh = render::render(&world, &cam, shadow).unwrap();
+                let got = seq.render(&world, &cam, shadow).unwrap();
+                assert_same(
+                    got,
+                    &fresh,
+                    &format!("lights [{lights}], reuse {reuse}, frame {k}"),
+                );
+                reused += got.reused_pixels;
+            }
+            assert_eq!(
+                reused > 0,
+                reuse,
+                "lights [{lights}]: {reused} pixels reused"
+            );
+        }
+    }
 }
 
 /// A sequence that copies the pixels no moving instance can reach renders
@@ -215,7 +263,7 @@ fn reused_pixels_equal_a_fresh_render_in_every_frame() {
         .iter()
         .map(|f| Path::new(ROOT).join("scenes").join(f))
         .collect();
-    files.push(crowd_scene(dir.path()));
+    files.push(crowd_scene(dir.path(), CROWD_LIGHTS));
     for f in files {
         if !common::scene_available(&f) {
             continue;

@@ -159,8 +159,9 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
 pub struct Sequence {
     reuse: bool,
     /// The last frame. The next is written over it: in place where it
-    /// reuses it (a pixel that nothing changed is not written at all),
-    /// else as a fresh frame in its buffers (new ones, zeroed on one thread
+    /// reuses it (a pixel that nothing changed keeps its colour, hit and lit
+    /// point where they are; only its shadow decisions are written again,
+    /// unchanged), else as a fresh frame in its buffers (new ones, zeroed on one thread
     /// and page-faulted in, cost a reusing frame of the dynamic scenes
     /// 1.3–2.1 ms of its 47–52 on 2 threads, in a slow phase).
     last: Option<Kept>,
@@ -275,9 +276,9 @@ fn trace(
                 o.moving,
             )
         });
-    // A fresh frame writes every pixel's colour, its hit and shadow
-    // decisions per row (below), its lit point where it has a hit (the
-    // only ones read); one that reuses writes what changes.
+    // A fresh frame writes every pixel's colour, hit and shadow decisions,
+    // and its lit point where it has a hit (the only ones read); one that
+    // reuses writes what changes.
     sized(&mut color, w * h, Vec3::ZERO);
     sized(&mut hits, w * h, None);
     // Not kept: one placeholder per row keeps the rows zipped.
@@ -335,10 +336,6 @@ fn trace(
         .zip(shadowed.par_chunks_mut(w * nl.max(1)))
         .enumerate()
         .map(|(y, (((color, hits), lit), shadowed))| {
-            if reuse.is_none() {
-                hits.fill(None);
-                shadowed.fill(false);
-            }
             let (mut shadow_rays, mut reused, mut reused_shadow) = (0u64, 0u64, 0u64);
             let mut last: Option<(u32, DAffine3)> = None;
             let row = culling
