@@ -381,7 +381,9 @@ fn trace(
                 }
             }
             for x in 0..w {
-                let (o, d) = cam.ray(x as u32, y as u32);
+                // Made only where it is traced or shades a hit: most pixels
+                // of a reusing frame keep theirs.
+                let ray = || cam.ray(x as u32, y as u32);
                 // The previous frame's hit and lit point where this pixel
                 // still sees them (its shadow decisions are then reused per
                 // light), or the camera ray's answer where only moving
@@ -403,6 +405,7 @@ fn trace(
                         // Only a moving instance can come nearer than the
                         // static hit (ties: the lower instance, as always).
                         let tmax = if was.is_some() { l.t } else { f32::INFINITY };
+                        let (o, d) = ray();
                         let h = world.closest_hit_of(&r.now, o, d, 0.0, tmax)?;
                         match (h, was) {
                             (Some(h), Some((i, _)))
@@ -423,6 +426,7 @@ fn trace(
                     // The background, as in the frame before.
                     Some(None) => continue,
                     None => {
+                        let (o, d) = ray();
                         let found = match found.or_else(|| eight.get(x).copied().flatten()) {
                             Some(found) => found,
                             None => match row.as_deref().and_then(|r| {
