@@ -29,6 +29,13 @@ fn run(cmd: &str, args: &[&str], stdin: &str) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// `cmd args` (no input) run to success, its standard output read as JSON.
+fn json_of(cmd: &str, args: &[&str]) -> serde_json::Value {
+    let o = run(cmd, args, "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -60,7 +67,7 @@ fn bundled_meshes_are_generated() {
 fn bake_info_verify_and_rays() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("knot.lsb");
-    let o = run(
+    let j = json_of(
         LSBAKE,
         &[
             KNOT,
@@ -72,10 +79,7 @@ fn bake_info_verify_and_rays() {
             "2",
             "--json",
         ],
-        "",
     );
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["report"]["params"]["n"], 5);
     assert_eq!(j["report"]["kept_triangles"], 3072);
     let o = run(LSBAKE, &["info", out.to_str().unwrap()], "");
@@ -247,7 +251,7 @@ fn tune_ranks_candidates_on_the_same_rays() {
         text(&o.stdout)
     );
     // Eight together: the same rays, so the same hits and blocked rays.
-    let o = run(
+    let v = json_of(
         LSBAKE,
         &[
             "tune",
@@ -260,10 +264,7 @@ fn tune_ranks_candidates_on_the_same_rays() {
             "--json",
             "--together",
         ],
-        "",
     );
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let t = &v["tuning"];
     assert_eq!(t["probe"]["together"], true, "{t}");
     // Packets form where the walk runs x86-64-v3 (six views of the knot).
@@ -278,12 +279,10 @@ fn tune_ranks_candidates_on_the_same_rays() {
     }
     // The user's own rays instead of six views; a bad one is named by line.
     std::fs::write(&rays, "# two rays\n0 0 5 0 0 -1\n3 0 0 -1 0 0 0 10\n").unwrap();
-    let o = run(
+    let v = json_of(
         LSBAKE,
         &["tune", KNOT, "--rays", r, "-c", "4,2", "-q", "--json"],
-        "",
     );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["tuning"]["probe"]["camera_rays"], 2, "{v}");
     std::fs::write(&rays, "0 0 5 0 0 -1\n\n0 0 5 0 0 0\n").unwrap();
     refused(
