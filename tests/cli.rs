@@ -711,7 +711,8 @@ fn outputs_are_checked_before_the_work() {
         );
     }
     // A resolution whose images exceed the memory available is refused.
-    let need = linespace::render::frame_memory(32768, 32768, false, false);
+    // Lights only add to it: with none, lsrender needs at least this.
+    let need = linespace::render::frame_memory(32768, 32768, 0, false, false);
     if linespace::bake::available_memory().is_some_and(|m| m < need) {
         let o = run(
             LSRENDER,

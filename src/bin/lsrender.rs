@@ -393,7 +393,9 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     let reuse = !a.no_reuse && frames > 1;
     // Only the CPU keeps the frame before (the GPU renders every pixel).
     let cpu_reuse = reuse && a.scene_args.backend != BackendArg::Vulkan;
-    render::check_frame_memory(w, h, cpu_reuse, exr, linespace::bake::available_memory())?;
+    let lights = scene.lights.len();
+    let available = linespace::bake::available_memory();
+    render::check_frame_memory(w, h, lights, cpu_reuse, exr, available)?;
     // Every frame's placements are checked before any is rendered, so that
     // a transform that fails at frame k leaves no frames before it behind.
     linespace::render::world::check_frames(&scene, frames)?;

@@ -561,12 +561,14 @@ fn srgb8(x: f32) -> u8 {
     (s * 255.0 + 0.5) as u8
 }
 
-/// About the peak memory a `w`×`h` render needs: per pixel about 31 bytes
-/// for one PNG frame, 55 with EXR (peak RSS at 1024² and 2048², default
-/// scene), and 58 for PNG frames that reuse the one before (written over
-/// it: `scenes/dynamic-bunnies.ron`), rounded up.
-pub fn frame_memory(w: u32, h: u32, reuse: bool, exr: bool) -> u64 {
-    let per_pixel = if reuse { 60 } else { 36 } + if exr { 28 } else { 0 };
+/// About the peak memory a `w`×`h` render with `lights` lights needs, by
+/// peak RSS at 1024² and 2048²: per pixel 32 bytes for one PNG frame of
+/// the default scene (two lights), 50 with EXR, and 59 for PNG frames of
+/// `scenes/dynamic-bunnies.ron` (one light) that reuse the one before
+/// (written over it); each light holds a shadow decision, a byte, per
+/// pixel. Rounded up.
+pub fn frame_memory(w: u32, h: u32, lights: usize, reuse: bool, exr: bool) -> u64 {
+    let per_pixel = if reuse { 60 } else { 34 } + lights as u64 + if exr { 28 } else { 0 };
     u64::from(w) * u64::from(h) * per_pixel
 }
 
@@ -575,11 +577,12 @@ pub fn frame_memory(w: u32, h: u32, reuse: bool, exr: bool) -> u64 {
 pub fn check_frame_memory(
     w: u32,
     h: u32,
+    lights: usize,
     reuse: bool,
     exr: bool,
     available: Option<u64>,
 ) -> Result<()> {
-    let need = frame_memory(w, h, reuse, exr);
+    let need = frame_memory(w, h, lights, reuse, exr);
     match available {
         Some(m) if need > m => {
             let (need, m) = crate::bake::distinct_bytes(need, m);
@@ -673,12 +676,14 @@ mod tests {
     #[test]
     fn renders_beyond_the_memory_available_are_refused() {
         let gib = 1u64 << 30;
-        assert!(check_frame_memory(640, 480, true, true, Some(gib)).is_ok());
-        let e = check_frame_memory(32768, 32768, false, false, Some(16 * gib)).unwrap_err();
+        assert!(check_frame_memory(640, 480, 2, true, true, Some(gib)).is_ok());
+        let e = check_frame_memory(32768, 32768, 2, false, false, Some(16 * gib)).unwrap_err();
         assert!(format!("{e}").contains("lower the resolution"), "{e}");
-        assert!(check_frame_memory(32768, 32768, false, false, None).is_ok());
+        assert!(check_frame_memory(32768, 32768, 2, false, false, None).is_ok());
         // Frames that reuse the one before need about twice as much.
-        assert!(check_frame_memory(8192, 8192, false, false, Some(3 * gib)).is_ok());
-        assert!(check_frame_memory(8192, 8192, true, false, Some(3 * gib)).is_err());
+        assert!(check_frame_memory(8192, 8192, 2, false, false, Some(3 * gib)).is_ok());
+        assert!(check_frame_memory(8192, 8192, 2, true, false, Some(3 * gib)).is_err());
+        // A byte a pixel per light: 64 lights make 8192² need 4 GiB more.
+        assert!(check_frame_memory(8192, 8192, 66, false, false, Some(6 * gib)).is_err());
     }
 }
