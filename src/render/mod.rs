@@ -154,8 +154,9 @@ pub fn render(world: &World, camera: &Camera, shadow: Shadow) -> Result<Frame> {
 /// instances answer every ray as they did, and ties go to the lower
 /// instance either way, so each frame is the one [`render`] makes, bit for
 /// bit. Local mode with the BVH only (the mode whose rectangles decide
-/// which instances a camera ray visits); the camera, lights and shadow
-/// mode must stay the same (a change turns reuse off for that frame).
+/// which instances a camera ray visits); the camera and shadow mode must
+/// stay the same (a change turns reuse off for that frame), and the lights
+/// do, being the world's scene's.
 pub struct Sequence {
     reuse: bool,
     /// The last frame. The next is written over it: in place where it
