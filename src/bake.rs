@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::format::{
-    self, occupancy_words, AssetData, Header, Section, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N,
+    self, occupancy_words, AssetData, AssetView, Header, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N,
 };
 use crate::geom::triangle_is_valid;
 use crate::linespace::{shaft_count, shaft_words, MaskTable};
@@ -51,6 +51,11 @@ pub enum BakeError {
     #[error("the asset would need about {} but format 1.x archives hold at most {} (rkyv's 32-bit offsets); lower n or depth, or split the mesh",
         human_bytes(*bytes), human_bytes(format::MAX_ARCHIVE_BYTES))]
     TooLarge { bytes: u64 },
+    #[error(
+        "more than {} {what}: 32-bit indices address no more; lower n or depth, or split the mesh",
+        u32::MAX
+    )]
+    TooManyIndices { what: &'static str },
     #[error("the mesh spans {extent:e}, more than the {MAX_EXTENT:e} the f32 traversal is checked for; remove far-away vertices or split the mesh")]
     TooWide { extent: f64 },
     #[error("serialising the asset failed: {0}")]
@@ -71,9 +76,12 @@ pub struct Report {
     pub filled_shaft_ratio: Vec<f64>,
     pub leaves: usize,
     pub leaf_refs: usize,
-    /// Bytes per section (header's section table) and of the whole file.
+    /// Bytes per section (as a file's section table gives them) and of the
+    /// whole file (0 for [`bake_in_memory`]).
     pub section_bytes: Vec<(String, u64)>,
     pub file_bytes: u64,
+    /// The memory the bake expected to allocate beyond its triangles (see
+    /// `estimate_memory`), checked against what was available.
     pub estimated_peak_bytes: u64,
     pub seconds: Timings,
 }
@@ -110,49 +118,36 @@ pub fn check_params(p: Params) -> Result<(), BakeError> {
     Ok(())
 }
 
-/// An upper-end estimate of the bake's peak memory, from triangle sizes alone:
-/// per level, each triangle overlaps about `(extent / cell + 2)²` cells.
-pub fn estimate_memory(mesh: &TriMesh, p: Params) -> u64 {
-    let tris = mesh.triangles.len() as u64;
-    let mut lo = Vec3::splat(f32::INFINITY);
-    let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for v in &mesh.positions {
-        let v = Vec3::from(*v);
-        if v.is_finite() {
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
+/// An upper bound, give or take the allocator, on the memory a bake still
+/// allocates once its triangles and their index list are in place: the tree
+/// and line spaces, and the largest level's build (its (key, triangle)
+/// entries, gathered and then concatenated, beside the lists they come from
+/// and go to), or for a file its archive and that archive's copy. A level's
+/// references are bounded by [`ntree::max_refs_per_level`].
+fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u64 {
+    let n = grid.n;
+    let node_bytes = 4.0 + occupancy_words(n) as f64 * 8.0 + shaft_words(n) as f64 * 4.0;
+    let (mut nodes, mut tree, mut build) = (1.0f64, 0.0f64, 0.0f64);
+    let mut refs = kept.len() as f64;
+    for (level, next) in ntree::max_refs_per_level(grid, tris, kept)
+        .into_iter()
+        .enumerate()
+    {
+        tree += nodes * node_bytes;
+        // Entries 16 B (twice over), the next list 4, its offsets and
+        // coordinates 20 per filled child (at most one per reference).
+        build = build.max(refs * 4.0 + next * (2.0 * 16.0 + 4.0 + 20.0));
+        nodes = next.min(f64::from(n).powi(3 * (level as i32 + 1)));
+        refs = next;
     }
-    let size = (hi - lo).max_element().max(f32::MIN_POSITIVE) as f64;
-    let mean_extent = {
-        let sum: f64 = mesh
-            .triangles
-            .iter()
-            .filter_map(|t| {
-                let v = t.map(|i| mesh.positions.get(i as usize).map(|p| Vec3::from(*p)));
-                let [Some(a), Some(b), Some(c)] = v else {
-                    return None;
-                };
-                let e = (a.max(b).max(c) - a.min(b).min(c)).max_element() as f64;
-                e.is_finite().then_some(e)
-            })
-            .sum();
-        sum / tris.max(1) as f64
+    let tris_bytes = tris.len() as f64 * 36.0;
+    let leaves = refs * 8.0;
+    let archive = if file {
+        2.0 * (tris_bytes + tree + leaves)
+    } else {
+        0.0
     };
-    let n = p.n as f64;
-    let mut bytes = MaskTable::bytes(p.n) as u64 + tris * 36 * 2;
-    let mut nodes = 1.0f64;
-    for level in 0..p.depth {
-        let cell = size / n.powi(level as i32 + 1);
-        let refs = tris as f64 * (mean_extent / cell + 2.0).powi(2);
-        // Node records, occupancy and line space of this level's nodes, plus the
-        // build's (key, triangle) entries and the next level's lists.
-        bytes += (nodes * (4.0 + occupancy_words(p.n) as f64 * 8.0 + shaft_words(p.n) as f64 * 4.0))
-            as u64;
-        bytes += (refs * (16.0 + 4.0)) as u64;
-        nodes = refs.min(n.powi(3 * (level as i32 + 1)));
-    }
-    bytes
+    (MaskTable::bytes(n) as f64 + tree + build.max(leaves + archive)) as u64
 }
 
 /// Memory the system reports as available (Linux `MemAvailable`), if known.
@@ -202,8 +197,132 @@ pub fn bake(
     source_hash: [u8; 16],
     on_phase: &mut dyn FnMut(&str),
 ) -> Result<(Vec<u8>, Report), BakeError> {
+    let (baked, mut report) = build(source_triangles(mesh), p, source_hash, true, on_phase)?;
+    on_phase("writing");
+    let t = Instant::now();
+    let bytes = format::write_bytes(baked.header, &baked.data).map_err(BakeError::Serialize)?;
+    report.seconds.serialize = t.elapsed().as_secs_f64();
+    report.seconds.total += report.seconds.serialize;
+    report.file_bytes = bytes.len() as u64;
+    Ok((bytes, report))
+}
+
+/// Bakes triangles (nine coordinates each; non-finite or degenerate ones
+/// are dropped) into a line space that is walked in memory, never written:
+/// not bound by the size of a file's archive, only by 32-bit indices. (The
+/// global baseline: one line space over a whole flattened scene.)
+pub fn bake_in_memory(
+    triangles: Vec<[f32; 9]>,
+    p: Params,
+    on_phase: &mut dyn FnMut(&str),
+) -> Result<(Baked, Report), BakeError> {
+    build(triangles, p, [0; 16], false, on_phase)
+}
+
+/// An asset baked in memory: the arrays of a file and a header with their
+/// counts (a file's checksums and section table are left zero).
+pub struct Baked {
+    pub header: Header,
+    pub data: AssetData,
+}
+
+impl Baked {
+    pub fn view(&self) -> AssetView<'_> {
+        self.data.view(&self.header)
+    }
+
+    /// The arrays' bytes: what a file of it would hold, less its header and
+    /// padding.
+    pub fn bytes(&self) -> u64 {
+        self.data.section_bytes().iter().sum::<u64>()
+            + std::mem::size_of_val(self.data.levels.as_slice()) as u64
+    }
+}
+
+/// The vertices of a triangle's nine coordinates.
+fn vertices(t: &[f32; 9]) -> [Vec3; 3] {
+    std::array::from_fn(|k| Vec3::new(t[3 * k], t[3 * k + 1], t[3 * k + 2]))
+}
+
+/// [`bake`] and [`bake_in_memory`]: `file` says whether the asset must fit a
+/// file's archive (the report's `file_bytes` is then the caller's to set).
+fn build(
+    mut triangles: Vec<[f32; 9]>,
+    p: Params,
+    source_hash: [u8; 16],
+    file: bool,
+    on_phase: &mut dyn FnMut(&str),
+) -> Result<(Baked, Report), BakeError> {
     check_params(p)?;
-    let estimate = estimate_memory(mesh, p);
+    let t_all = Instant::now();
+    let mut seconds = Timings::default();
+    on_phase("preparing triangles");
+    let t = Instant::now();
+    let source_count = triangles.len();
+    let mut dropped_degenerate = 0;
+    let mut dropped_nonfinite = 0;
+    let mut kept = Vec::with_capacity(source_count);
+    for (i, tri) in triangles.iter().enumerate() {
+        let v = vertices(tri);
+        if triangle_is_valid(v) {
+            kept.push(i as u32);
+        } else if v.iter().all(|p| p.is_finite()) {
+            dropped_degenerate += 1;
+        } else {
+            dropped_nonfinite += 1;
+        }
+    }
+    if kept.is_empty() {
+        return Err(BakeError::NoTriangles {
+            source_triangles: source_count,
+        });
+    }
+    // The triangles alone may not fit an archive, or be indexed: refuse
+    // before any work.
+    let tri_bytes = source_count as u64 * 36;
+    if file && tri_bytes > format::MAX_ARCHIVE_BYTES {
+        return Err(BakeError::TooLarge { bytes: tri_bytes });
+    }
+    if source_count > u32::MAX as usize {
+        return Err(BakeError::TooManyIndices { what: "triangles" });
+    }
+    let (lo, hi) = kept
+        .par_iter()
+        .map(|&i| {
+            let v = vertices(&triangles[i as usize]);
+            (v[0].min(v[1]).min(v[2]), v[0].max(v[1]).max(v[2]))
+        })
+        .reduce(
+            || (Vec3::INFINITY, Vec3::NEG_INFINITY),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
+    let offset = frame_offset(lo, hi);
+    // In place: kept triangles moved by the offset, dropped ones zero.
+    triangles.par_iter_mut().for_each(|t| {
+        let v = vertices(t);
+        *t = if triangle_is_valid(v) {
+            let mut out = [0.0; 9];
+            for k in 0..3 {
+                out[3 * k..3 * k + 3].copy_from_slice(&(v[k] - offset).to_array());
+            }
+            out
+        } else {
+            [0.0; 9]
+        };
+    });
+    let (lo, hi) = (lo - offset, hi - offset);
+    let extent = (hi.as_dvec3() - lo.as_dvec3()).max_element();
+    if !(extent <= MAX_EXTENT) {
+        return Err(BakeError::TooWide { extent });
+    }
+    let (root_min, root_size) = root_cube(lo, hi);
+    let grid = Grid {
+        root_min,
+        root_size,
+        n: p.n,
+        depth: p.depth,
+    };
+    let estimate = estimate_memory(&triangles, &kept, grid, file);
     if let Some(available) = available_memory() {
         if estimate > available {
             return Err(BakeError::TooMuchMemory {
@@ -214,77 +333,29 @@ pub fn bake(
             });
         }
     }
-    let t_all = Instant::now();
-    let mut seconds = Timings::default();
-    on_phase("preparing triangles");
-    let t = Instant::now();
-    let src = source_triangles(mesh);
-    let mut dropped_degenerate = 0;
-    let mut dropped_nonfinite = 0;
-    let mut kept = Vec::with_capacity(src.len());
-    for (i, tri) in src.iter().enumerate() {
-        match tri {
-            Some(v) if triangle_is_valid(*v) => kept.push(i as u32),
-            Some(v) if v.iter().all(|p| p.is_finite()) => dropped_degenerate += 1,
-            _ => dropped_nonfinite += 1,
-        }
-    }
-    if kept.is_empty() {
-        return Err(BakeError::NoTriangles {
-            source_triangles: src.len(),
-        });
-    }
-    // The triangles alone may not fit an archive: refuse before any work.
-    let tri_bytes = src.len() as u64 * 36;
-    if tri_bytes > format::MAX_ARCHIVE_BYTES {
-        return Err(BakeError::TooLarge { bytes: tri_bytes });
-    }
-    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-    for &i in &kept {
-        for v in src[i as usize].unwrap_or_default() {
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
-    }
-    let offset = frame_offset(lo, hi);
-    let triangles: Vec<[f32; 9]> = src
-        .par_iter()
-        .enumerate()
-        .map(|(i, t)| match t {
-            Some(v) if kept.binary_search(&(i as u32)).is_ok() => {
-                let mut out = [0.0; 9];
-                for k in 0..3 {
-                    let l = v[k] - offset;
-                    out[3 * k..3 * k + 3].copy_from_slice(&l.to_array());
-                }
-                out
-            }
-            _ => [0.0; 9],
-        })
-        .collect();
-    let (lo, hi) = (lo - offset, hi - offset);
-    let extent = (hi.as_dvec3() - lo.as_dvec3()).max_element();
-    if !(extent <= MAX_EXTENT) {
-        return Err(BakeError::TooWide { extent });
-    }
-    let (root_min, root_size) = root_cube(lo, hi);
     seconds.prepare = t.elapsed().as_secs_f64();
 
     on_phase("building the N-tree");
     let t = Instant::now();
-    let grid = Grid {
-        root_min,
-        root_size,
-        n: p.n,
-        depth: p.depth,
+    // More references than an archive can hold (or indices address) are
+    // refused as they appear.
+    let max_refs = if file {
+        (format::MAX_ARCHIVE_BYTES / 4) as usize
+    } else {
+        u32::MAX as usize
     };
-    // More references than an archive can hold are refused as they appear.
-    let max_refs = (format::MAX_ARCHIVE_BYTES / 4) as usize;
     let Some(tree) = ntree::build(grid, &triangles, &kept, max_refs, |_| {}) else {
-        return Err(BakeError::TooLarge {
-            bytes: 4 * max_refs as u64 + tri_bytes,
+        return Err(if file {
+            BakeError::TooLarge {
+                bytes: 4 * max_refs as u64 + tri_bytes,
+            }
+        } else {
+            BakeError::TooManyIndices {
+                what: "leaf references",
+            }
         });
     };
+    drop(kept);
     seconds.tree = t.elapsed().as_secs_f64();
     // Every array's size is known now; refuse before the line spaces.
     let nodes = tree.children.len() as u64;
@@ -294,7 +365,7 @@ pub fn bake(
         + 4 * (tree.leaf_offsets.len() + tree.leaf_tris.len()) as u64
         + tri_bytes
         + 4096;
-    if archive > format::MAX_ARCHIVE_BYTES {
+    if file && archive > format::MAX_ARCHIVE_BYTES {
         return Err(BakeError::TooLarge { bytes: archive });
     }
 
@@ -318,10 +389,8 @@ pub fn bake(
         .collect();
     seconds.line_spaces = t.elapsed().as_secs_f64();
 
-    on_phase("writing");
-    let t = Instant::now();
     let data = AssetData {
-        levels: tree.levels.clone(),
+        levels: tree.levels,
         children: tree.children,
         occupancy: tree.occupancy,
         shafts,
@@ -338,42 +407,43 @@ pub fn bake(
     header.bounds_max = hi.to_array();
     header.frame_offset = offset.as_dvec3().to_array();
     header.source_hash = source_hash;
-    let bytes = format::write_bytes(header, &data).map_err(BakeError::Serialize)?;
-    seconds.serialize = t.elapsed().as_secs_f64();
+    let header = data.counted(header);
     seconds.total = t_all.elapsed().as_secs_f64();
-    let written: Header = bytemuck::pod_read_unaligned(&bytes[..format::HEADER_SIZE]);
     let report = Report {
         params: p,
-        source_triangles: src.len(),
-        kept_triangles: kept.len(),
+        source_triangles: source_count,
+        kept_triangles: source_count - dropped_degenerate - dropped_nonfinite,
         dropped_degenerate,
         dropped_nonfinite,
-        nodes_per_level: tree.levels.iter().map(|l| l.count).collect(),
+        nodes_per_level: data.levels.iter().map(|l| l.count).collect(),
         filled_shaft_ratio,
         leaves: data.leaf_offsets.len() - 1,
         leaf_refs: data.leaf_tris.len(),
         section_bytes: format::SECTION_NAMES
             .iter()
-            .zip(written.sections)
-            .map(|(name, Section { len, .. })| (name.to_string(), len))
+            .zip(data.section_bytes())
+            .map(|(name, len)| (name.to_string(), len))
             .collect(),
-        file_bytes: bytes.len() as u64,
+        file_bytes: 0,
         estimated_peak_bytes: estimate,
         seconds,
     };
-    Ok((bytes, report))
+    Ok((Baked { header, data }, report))
 }
 
-/// Each source triangle's vertices, or `None` where an index is out of range.
-fn source_triangles(mesh: &TriMesh) -> Vec<Option<[Vec3; 3]>> {
+/// Each source triangle's vertices; not finite where an index is out of
+/// range (such a triangle is dropped as one).
+fn source_triangles(mesh: &TriMesh) -> Vec<[f32; 9]> {
     mesh.triangles
-        .iter()
+        .par_iter()
         .map(|t| {
-            let v = t.map(|i| mesh.positions.get(i as usize).map(|p| Vec3::from(*p)));
-            match v {
-                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
-                _ => None,
+            let mut out = [f32::NAN; 9];
+            for (k, &i) in t.iter().enumerate() {
+                if let Some(p) = mesh.positions.get(i as usize) {
+                    out[3 * k..3 * k + 3].copy_from_slice(p);
+                }
             }
+            out
         })
         .collect()
 }

@@ -140,6 +140,49 @@ pub struct AssetData {
     pub triangles: Vec<[f32; 9]>,
 }
 
+impl AssetData {
+    /// `header` with this data's counts filled in, as a file records them.
+    pub fn counted(&self, mut header: Header) -> Header {
+        header.triangle_count = self.triangles.len() as u32;
+        header.inner_nodes = self.children.len() as u32;
+        header.leaves = self.leaf_offsets.len().saturating_sub(1) as u32;
+        header.leaf_refs = self.leaf_tris.len() as u32;
+        header
+    }
+
+    /// Bytes of the six section arrays, in [`SECTION_NAMES`] order (their
+    /// lengths in a file's section table).
+    pub fn section_bytes(&self) -> [u64; 6] {
+        fn len<T>(v: &[T]) -> u64 {
+            std::mem::size_of_val(v) as u64
+        }
+        [
+            len(&self.children),
+            len(&self.occupancy),
+            len(&self.shafts),
+            len(&self.leaf_offsets),
+            len(&self.leaf_tris),
+            len(&self.triangles),
+        ]
+    }
+
+    /// The arrays where they lie, as [`Asset::view`] reads an archive's: an
+    /// asset baked in memory (the global baseline) is walked without being
+    /// archived, so without the archive's size limit.
+    pub fn view<'a>(&'a self, header: &'a Header) -> AssetView<'a> {
+        AssetView {
+            header,
+            levels: &self.levels,
+            children: &self.children,
+            occupancy: &self.occupancy,
+            shafts: &self.shafts,
+            leaf_offsets: &self.leaf_offsets,
+            leaf_tris: &self.leaf_tris,
+            triangles: &self.triangles,
+        }
+    }
+}
+
 /// Why a file could not be opened.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -633,8 +676,9 @@ impl<'a> AssetView<'a> {
 pub const MAX_ARCHIVE_BYTES: u64 = (1 << 31) - 1;
 
 /// Serialises an asset: header and archive, checksums filled in.
-pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, String> {
+pub fn write_bytes(header: Header, data: &AssetData) -> Result<Vec<u8>, String> {
     let archive = rkyv::to_bytes::<rancor::Error>(data).map_err(|e| e.to_string())?;
+    let mut header = data.counted(header);
     header.magic = MAGIC;
     header.version_major = VERSION_MAJOR;
     header.version_minor = VERSION_MINOR;
@@ -643,10 +687,6 @@ pub fn write_bytes(mut header: Header, data: &AssetData) -> Result<Vec<u8>, Stri
     header.archive_offset = HEADER_SIZE as u64;
     header.archive_len = archive.len() as u64;
     header.archive_hash = xxhash_rust::xxh3::xxh3_64(&archive);
-    header.triangle_count = data.triangles.len() as u32;
-    header.inner_nodes = data.children.len() as u32;
-    header.leaves = data.leaf_offsets.len().saturating_sub(1) as u32;
-    header.leaf_refs = data.leaf_tris.len() as u32;
     // Section offsets from the archived arrays' positions, computed by the
     // same function `open` checks them with.
     // SAFETY: `archive` was produced by rkyv from `data` just now.

@@ -159,6 +159,56 @@ pub fn build(
     Some(tree)
 }
 
+/// A triangle's vertices in double precision, and per axis the first and
+/// last cell of size `cs` (of the grid from `root_min`) that its bounding box
+/// widened by `margin` touches: the only cells it can overlap.
+fn box_cells(
+    root_min: DVec3,
+    cs: f64,
+    margin: f64,
+    tri: &[f32; 9],
+) -> ([DVec3; 3], [(i64, i64); 3]) {
+    let v: [DVec3; 3] = std::array::from_fn(|k| {
+        DVec3::new(
+            tri[3 * k] as f64,
+            tri[3 * k + 1] as f64,
+            tri[3 * k + 2] as f64,
+        )
+    });
+    let lo = v[0].min(v[1]).min(v[2]);
+    let hi = v[0].max(v[1]).max(v[2]);
+    let cells = std::array::from_fn(|k| {
+        (
+            ((lo[k] - margin - root_min[k]) / cs).floor() as i64,
+            ((hi[k] + margin - root_min[k]) / cs).floor() as i64,
+        )
+    });
+    (v, cells)
+}
+
+/// Per level, an upper bound on the (cell, triangle) references a build of
+/// `kept` makes: the cells inside the root that each triangle's widened
+/// bounding box touches, the only ones [`build`] tests it against.
+pub fn max_refs_per_level(grid: Grid, tris: &[[f32; 9]], kept: &[u32]) -> Vec<f64> {
+    let root_min = grid.root_min.as_dvec3();
+    let margin = grid.root_size as f64 * CELL_MARGIN;
+    (0..grid.depth)
+        .map(|level| {
+            let cs = grid.cell_size(level);
+            let last = (grid.n as i64).pow(level + 1) - 1;
+            kept.par_iter()
+                .map(|&t| {
+                    let (_, cells) = box_cells(root_min, cs, margin, &tris[t as usize]);
+                    cells
+                        .iter()
+                        .map(|&(a, b)| (b.min(last) - a.max(0) + 1).max(0) as f64)
+                        .product::<f64>()
+                })
+                .sum()
+        })
+        .collect()
+}
+
 /// The children of the node at `base` (child-grid coordinates of its first
 /// child) that a triangle overlaps.
 fn overlaps(
@@ -169,19 +219,10 @@ fn overlaps(
     base: [u32; 3],
     tri: &[f32; 9],
 ) -> impl Iterator<Item = usize> {
-    let v: [DVec3; 3] = std::array::from_fn(|k| {
-        DVec3::new(
-            tri[3 * k] as f64,
-            tri[3 * k + 1] as f64,
-            tri[3 * k + 2] as f64,
-        )
-    });
-    let lo = v[0].min(v[1]).min(v[2]);
-    let hi = v[0].max(v[1]).max(v[2]);
+    let (v, cells) = box_cells(root_min, cs, margin, tri);
     // Candidate child range from the triangle's bounds, clamped to the node.
     let range = |k: usize| {
-        let a = ((lo[k] - margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
-        let b = ((hi[k] + margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
+        let (a, b) = (cells[k].0 - base[k] as i64, cells[k].1 - base[k] as i64);
         (a.max(0) as u32, b.min(n as i64 - 1))
     };
     let (x0, x1) = range(0);

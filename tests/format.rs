@@ -4,6 +4,7 @@
 mod common;
 
 use common::*;
+use glam::Vec3;
 use linespace::format::{self, Asset, FormatError};
 use linespace::mesh::generate;
 use linespace::rays::{parse_ray, RayLine};
@@ -232,4 +233,74 @@ fn index_damage_is_named_at_open() {
         d.leaf_offsets[k] = d.leaf_offsets[k + 1] + 1;
         refused(&d, "leaf offsets decrease");
     }
+}
+
+/// A line space baked in memory (the global baseline's) holds the arrays and
+/// counts of the file baked from the same triangles: dropped triangles, a
+/// frame moved near the origin and all.
+#[test]
+fn in_memory_bakes_hold_what_files_hold() {
+    let mut mesh = scaled(&generate::icosphere(2), 3.0, Vec3::new(1.0e4, 0.0, -2.5e4));
+    let (a, b) = (mesh.triangles[0][0], mesh.triangles[0][1]);
+    mesh.triangles.push([a, a, b]); // degenerate
+    mesh.positions.push([f32::NAN, 0.0, 0.0]);
+    let nan = mesh.positions.len() as u32 - 1;
+    mesh.triangles.push([a, b, nan]); // not finite
+    let p = linespace::bake::Params { n: 4, depth: 2 };
+    let (bytes, file) = linespace::bake::bake(&mesh, p, [0; 16], &mut |_| {}).unwrap();
+    let asset = Asset::from_bytes(&bytes).unwrap();
+    let tris = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let mut out = [0.0; 9];
+            for k in 0..3 {
+                out[3 * k..3 * k + 3].copy_from_slice(&mesh.positions[t[k] as usize]);
+            }
+            out
+        })
+        .collect();
+    let (baked, mem) = linespace::bake::bake_in_memory(tris, p, &mut |_| {}).unwrap();
+    assert_eq!((mem.dropped_degenerate, mem.dropped_nonfinite), (1, 1));
+    assert_ne!(asset.header.frame_offset, [0.0; 3]);
+    assert!(baked.data == asset.to_data(), "the arrays differ");
+    let (f, m) = (asset.header, baked.header);
+    assert_eq!(
+        (
+            f.n,
+            f.depth,
+            f.root_min,
+            f.root_size,
+            f.bounds_min,
+            f.bounds_max
+        ),
+        (
+            m.n,
+            m.depth,
+            m.root_min,
+            m.root_size,
+            m.bounds_min,
+            m.bounds_max
+        )
+    );
+    assert_eq!(
+        (
+            f.frame_offset,
+            f.triangle_count,
+            f.inner_nodes,
+            f.leaves,
+            f.leaf_refs
+        ),
+        (
+            m.frame_offset,
+            m.triangle_count,
+            m.inner_nodes,
+            m.leaves,
+            m.leaf_refs
+        )
+    );
+    assert_eq!(file.section_bytes, mem.section_bytes);
+    let arrays: u64 = file.section_bytes.iter().map(|s| s.1).sum();
+    assert_eq!(baked.bytes(), arrays + 8 * u64::from(p.depth));
+    assert!(file.file_bytes > baked.bytes() && mem.file_bytes == 0);
 }

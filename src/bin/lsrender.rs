@@ -410,7 +410,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     // Shadow rays walk the global bake in global mode, the assets in local.
     if let (Shadow::Shaft { level, .. }, false) = (a.shadows, mode == Mode::Brute) {
         let depth = match &global {
-            Some(g) => Some(g.asset.header.depth),
+            Some(g) => Some(g.baked.header.depth),
             None => scene.assets.iter().map(|s| s.asset.header.depth).max(),
         };
         if let Some(d) = depth.filter(|&d| level >= d) {
@@ -591,7 +591,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
             "heap_bytes": heap_now,
             "heap_peak_bytes": heap_peak,
             "asset_file_bytes": asset_bytes,
-            "global_bytes": world.global().map(|g| g.asset.bytes().len()),
+            "global_bytes": world.global().map(|g| g.baked.bytes()),
             "top_level_bytes": world.tlas.bytes(),
             "solid_shaft_bytes": world.solid_bytes(),
             "bytes_per_instance": per_instance,

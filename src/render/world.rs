@@ -13,11 +13,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use glam::{DAffine3, DVec3, Vec3};
+use rayon::prelude::*;
 
-use crate::bake::{self, Params};
+use crate::bake::{self, Baked, Params};
 use crate::format::Asset;
 use crate::geom::RayError;
-use crate::mesh::TriMesh;
 use crate::scene::{Placed, Scene};
 use crate::solid::SolidShafts;
 use crate::tlas::{Aabb, Tlas, TlasKind, TlasNode, MAX_LEAF, WIDEN};
@@ -44,7 +44,7 @@ pub struct SceneHit {
 
 /// The flattened scene of the global baseline.
 pub struct GlobalBake {
-    pub asset: Asset,
+    pub baked: Baked,
     /// First global triangle of each instance (and the total at the end).
     pub first: Vec<u32>,
     pub seconds: f64,
@@ -111,34 +111,57 @@ fn boxes(scene: &Scene, placed: &[Placed]) -> Vec<Aabb> {
         .collect()
 }
 
-/// Bakes every placed instance's triangles, in world space, into one asset.
+/// Bakes every placed instance's triangles, in world space, into one line
+/// space in memory (not bound by a file's size).
 pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBake> {
     let t = Instant::now();
     let placed = place(scene, frame)?;
-    let mut mesh = TriMesh::default();
     let mut first = Vec::with_capacity(scene.instances.len() + 1);
-    for (i, inst) in scene.instances.iter().enumerate() {
-        first.push(mesh.triangles.len() as u32);
+    let mut total = 0u64;
+    for inst in &scene.instances {
+        first.push(u32::try_from(total).ok());
+        total += scene.assets[inst.asset as usize]
+            .asset
+            .view()
+            .triangles
+            .len() as u64;
+    }
+    let (Some(first), Ok(count)) = (
+        first
+            .into_iter()
+            .chain([u32::try_from(total).ok()])
+            .collect::<Option<Vec<u32>>>(),
+        usize::try_from(total),
+    ) else {
+        anyhow::bail!(
+            "the flattened scene has {total} triangles, more than the {} that 32-bit indices address",
+            u32::MAX
+        );
+    };
+    // Each instance's triangles transformed where they go, in parallel.
+    // Dropped triangles are stored as zeros: they stay degenerate here, so
+    // global indices line up with each asset's.
+    let mut triangles = vec![[0.0f32; 9]; count];
+    let mut rest = triangles.as_mut_slice();
+    let mut parts = Vec::with_capacity(scene.instances.len());
+    for (inst, p) in scene.instances.iter().zip(&placed) {
         let v = scene.assets[inst.asset as usize].asset.view();
-        let m = placed[i].to_world();
-        // Dropped triangles are stored as zeros: they stay degenerate here,
-        // so global indices line up with each asset's.
-        for t in v.triangles.iter() {
-            let b = mesh.positions.len() as u32;
+        let (part, tail) = rest.split_at_mut(v.triangles.len());
+        parts.push((part, v.triangles, p.to_world()));
+        rest = tail;
+    }
+    parts.into_par_iter().for_each(|(part, src, m)| {
+        part.par_iter_mut().zip(src).for_each(|(out, t)| {
             for k in 0..3 {
                 let p = DVec3::new(t[3 * k].into(), t[3 * k + 1].into(), t[3 * k + 2].into());
-                mesh.positions
-                    .push(m.transform_point3(p).as_vec3().to_array());
+                out[3 * k..3 * k + 3].copy_from_slice(&m.transform_point3(p).as_vec3().to_array());
             }
-            mesh.triangles.push([b, b + 1, b + 2]);
-        }
-    }
-    first.push(mesh.triangles.len() as u32);
-    let (bytes, _) =
-        bake::bake(&mesh, params, [0; 16], &mut |_| {}).context("baking the global line space")?;
-    let asset = Asset::from_bytes(&bytes)?;
+        });
+    });
+    let (baked, _) = bake::bake_in_memory(triangles, params, &mut |_| {})
+        .context("baking the global line space")?;
     Ok(GlobalBake {
-        asset,
+        baked,
         first,
         seconds: t.elapsed().as_secs_f64(),
     })
@@ -183,7 +206,7 @@ impl<'a> World<'a> {
         }
         let t = Instant::now();
         self.solid = Some(match (&self.global, self.mode) {
-            (Some(g), Mode::Global) => vec![SolidShafts::build(g.asset.view())],
+            (Some(g), Mode::Global) => vec![SolidShafts::build(g.baked.view())],
             _ => self
                 .scene
                 .assets
@@ -353,7 +376,7 @@ impl<'a> World<'a> {
         tmax: f32,
     ) -> (&GlobalBake, Tracer<'_>, Ray) {
         let g = self.global.as_ref().expect("global mode has a bake");
-        let v = g.asset.view();
+        let v = g.baked.view();
         let tracer = Tracer::new(v, Accel::LineSpace);
         let tracer = match &self.solid {
             Some(s) => tracer.with_solid(&s[0]),
