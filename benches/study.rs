@@ -365,6 +365,8 @@ fn thesis(quick: bool) {
     let mut r = Report::new("thesis", quick);
     let m_max = if quick { 4 } else { 10 };
     let limit = Duration::from_secs(if quick { 20 } else { 120 });
+    // A global bake of hundreds of dragons takes minutes.
+    let global_limit = Duration::from_secs(if quick { 20 } else { 900 });
     let tmp = tempfile::tempdir().expect("temp dir");
     let p = Params::default();
     r.line(format!(
@@ -374,8 +376,14 @@ fn thesis(quick: bool) {
          process (`--accel global --global-n {} --global-depth {}` for GLOBAL), so peak RSS is \
          per configuration. LOCAL scenes name the prebaked `.lsb` in out/study/cache directly \
          (no bake, no source hashing); GLOBAL flattens every instance's triangles into world \
-         space and bakes one line space over them. Time limit per configuration: {} s; m up to {m_max}.\n",
-        p.n, p.depth, p.n, p.depth, limit.as_secs()
+         space and bakes one line space over them. Time limit per configuration: {} s ({} s for \
+         GLOBAL); m up to {m_max}.\n",
+        p.n,
+        p.depth,
+        p.n,
+        p.depth,
+        limit.as_secs(),
+        global_limit.as_secs()
     ));
     let avail = bake::available_memory();
     for (label, file) in [
@@ -453,18 +461,17 @@ fn thesis(quick: bool) {
                 Outcome::Skipped(format!("stopped at m = {sm} ({why})"))
             } else if let Some((pi, prss)) = last_global.filter(|&(pi, prss)| {
                 bake::available_memory()
-                    .is_some_and(|a| prss * inst as f64 / pi as f64 > 0.6 * a as f64)
+                    .is_some_and(|a| prss * inst as f64 / pi as f64 > 0.85 * a as f64)
             }) {
                 Outcome::Skipped(format!(
-                    "peak RSS predicted from the last run ({} × {inst}/{pi} instances) exceeds 60% \
-                     of the memory available",
+                    "peak RSS predicted from the last run ({} × {inst}/{pi} instances) exceeds \
+                     85% of the memory available",
                     human_bytes(prss as u64)
                 ))
             } else {
-                // Flattening alone keeps ~48 B per triangle (and up to twice that
-                // while its vectors grow) before the baker's estimate is asked:
-                // do not let that exhaust the machine.
-                let flat = inst as f64 * info.triangles as f64 * 96.0;
+                // Flattening alone keeps 36 B per triangle before the baker's
+                // estimate is asked: do not let that exhaust the machine.
+                let flat = inst as f64 * info.triangles as f64 * 36.0;
                 match avail {
                     Some(a) if flat > 0.6 * a as f64 => Outcome::Skipped(format!(
                         "flattening {} triangles needs up to {} before the bake, {} available",
@@ -484,7 +491,7 @@ fn thesis(quick: bool) {
                                 "--global-depth",
                                 &p.depth.to_string(),
                             ],
-                            limit,
+                            global_limit,
                             tmp.path(),
                         )
                     }
@@ -818,7 +825,7 @@ fn tradeoff(quick: bool) {
             notes.push(format!(
                 "GLOBAL n {n}, d {d}: {tris} triangles flattened and baked in {:.2} s ({}).",
                 g.seconds,
-                human_bytes(g.asset.bytes().len() as u64)
+                human_bytes(g.baked.bytes())
             ));
             let mut gworld = World::new(&scene, Mode::Global, TlasKind::Bvh, 0.0, Some(g))
                 .expect("placing the instances");
