@@ -814,7 +814,7 @@ fn tradeoff(quick: bool) {
             let (local_exact, lr) = study_world(&world, &scene, "local", (n, d), &approx, reps);
             rows.extend(lr);
             progress(format!("tradeoff: {name} n{n} d{d} global bake"));
-            let g = match bake_global(&scene, 0.0, Params { n, depth: d }) {
+            let g = match bake_global(&scene, 0.0, Params { n, depth: d }, &mut |_| {}) {
                 Ok(g) => g,
                 Err(e) => {
                     notes.push(format!("GLOBAL n {n}, d {d}: not baked: {e:#}"));

@@ -40,8 +40,8 @@ fn global_params() -> Params {
 }
 
 fn render_at(scene: &Scene, mode: Mode, tlas: TlasKind, frame: f64, shadow: Shadow) -> Frame {
-    let global =
-        (mode == Mode::Global).then(|| bake_global(scene, frame, global_params()).unwrap());
+    let global = (mode == Mode::Global)
+        .then(|| bake_global(scene, frame, global_params(), &mut |_| {}).unwrap());
     let world = World::new(scene, mode, tlas, frame, global).unwrap();
     render::render(&world, &scene.camera, shadow).unwrap()
 }

@@ -404,7 +404,12 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     }
     let gp = global_params(&a.scene_args);
     let global = (mode == Mode::Global)
-        .then(|| bake_global(&scene, 0.0, gp))
+        .then(|| {
+            let bar = spinner(a.quiet);
+            let g = bake_global(&scene, 0.0, gp, &mut |msg| bar.set_message(msg.to_string()));
+            bar.finish_and_clear();
+            g
+        })
         .transpose()?;
     let global_bake_s = global.as_ref().map_or(0.0, |g| g.seconds);
     // Shadow rays walk the global bake in global mode, the assets in local.
@@ -459,7 +464,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         let mut rebake_s = 0.0;
         if k > 0 {
             let global = (mode == Mode::Global)
-                .then(|| bake_global(&scene, k as f64, gp))
+                .then(|| bake_global(&scene, k as f64, gp, &mut |_| {}))
                 .transpose()?;
             rebake_s = global.as_ref().map_or(0.0, |g| g.seconds);
             world.update(k as f64, global)?;
@@ -747,7 +752,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         let mode = mode(accel)?;
         let scene = load_scene(target, args, true)?;
         let global = (mode == Mode::Global)
-            .then(|| bake_global(&scene, frame, global_params(args)))
+            .then(|| bake_global(&scene, frame, global_params(args), &mut |_| {}))
             .transpose()?;
         let world = World::new(&scene, mode, args.tlas_kind(), frame, global)?;
         if let Some(device) = gpu_device(args.backend, mode)? {

@@ -112,8 +112,14 @@ fn boxes(scene: &Scene, placed: &[Placed]) -> Vec<Aabb> {
 }
 
 /// Bakes every placed instance's triangles, in world space, into one line
-/// space in memory (not bound by a file's size).
-pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBake> {
+/// space in memory (not bound by a file's size). `on_phase` hears each
+/// phase's name as it starts (for progress display).
+pub fn bake_global(
+    scene: &Scene,
+    frame: f64,
+    params: Params,
+    on_phase: &mut dyn FnMut(&str),
+) -> Result<GlobalBake> {
     let t = Instant::now();
     let placed = place(scene, frame)?;
     let mut first = Vec::with_capacity(scene.instances.len() + 1);
@@ -138,6 +144,10 @@ pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBa
             u32::MAX
         );
     };
+    on_phase(&format!(
+        "global line space: flattening {} instances ({total} triangles)",
+        scene.instances.len()
+    ));
     // Each instance's triangles transformed where they go, in parallel.
     // Dropped triangles are stored as zeros: they stay degenerate here, so
     // global indices line up with each asset's.
@@ -158,8 +168,10 @@ pub fn bake_global(scene: &Scene, frame: f64, params: Params) -> Result<GlobalBa
             }
         });
     });
-    let (baked, _) = bake::bake_in_memory(triangles, params, &mut |_| {})
-        .context("baking the global line space")?;
+    let (baked, _) = bake::bake_in_memory(triangles, params, &mut |phase| {
+        on_phase(&format!("global line space: {phase}"))
+    })
+    .context("baking the global line space")?;
     Ok(GlobalBake {
         baked,
         first,
