@@ -469,9 +469,10 @@ fn thesis(quick: bool) {
                     human_bytes(prss as u64)
                 ))
             } else {
-                // Flattening alone keeps 36 B per triangle before the baker's
-                // estimate is asked: do not let that exhaust the machine.
-                let flat = inst as f64 * info.triangles as f64 * 36.0;
+                // Flattening and the bake's index list keep 40 B per triangle
+                // before the baker's estimate is asked: do not let that
+                // exhaust the machine.
+                let flat = inst as f64 * info.triangles as f64 * 40.0;
                 match avail {
                     Some(a) if flat > 0.6 * a as f64 => Outcome::Skipped(format!(
                         "flattening {} triangles needs up to {} before the bake, {} available",

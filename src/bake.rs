@@ -118,21 +118,23 @@ pub fn check_params(p: Params) -> Result<(), BakeError> {
     Ok(())
 }
 
-/// An upper bound, give or take the allocator, on the memory a bake still
-/// allocates once its triangles and their index list are in place: the tree
-/// and line spaces, and the largest level's build (its (key, triangle)
-/// entries, gathered and then concatenated, beside the lists they come from
-/// and go to), or for a file its archive and that archive's copy. A level's
-/// references are bounded by [`ntree::max_refs_per_level`].
+/// An upper-end estimate of the memory a bake still allocates once its
+/// triangles and their index list are in place: the tree and line spaces,
+/// and the largest level's build (its (key, triangle) entries, gathered and
+/// then concatenated, beside the lists they come from and go to), or for a
+/// file its archive and that archive's copy. A level's references are
+/// [`ntree::refs_per_level`]'s expectation plus a quarter (its tests find
+/// real builds within 0.9–1.25× of it).
 fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u64 {
     let n = grid.n;
     let node_bytes = 4.0 + occupancy_words(n) as f64 * 8.0 + shaft_words(n) as f64 * 4.0;
     let (mut nodes, mut tree, mut build) = (1.0f64, 0.0f64, 0.0f64);
     let mut refs = kept.len() as f64;
-    for (level, next) in ntree::max_refs_per_level(grid, tris, kept)
+    for (level, next) in ntree::refs_per_level(grid, tris, kept)
         .into_iter()
         .enumerate()
     {
+        let next = 1.25 * next;
         tree += nodes * node_bytes;
         // Entries 16 B (twice over), the next list 4, its offsets and
         // coordinates 20 per filled child (at most one per reference).
@@ -197,7 +199,12 @@ pub fn bake(
     source_hash: [u8; 16],
     on_phase: &mut dyn FnMut(&str),
 ) -> Result<(Vec<u8>, Report), BakeError> {
-    let (baked, mut report) = build(source_triangles(mesh), p, source_hash, true, on_phase)?;
+    let t = Instant::now();
+    let triangles = mesh.corners();
+    let gather = t.elapsed().as_secs_f64();
+    let (baked, mut report) = build(triangles, p, source_hash, true, on_phase)?;
+    report.seconds.prepare += gather;
+    report.seconds.total += gather;
     on_phase("writing");
     let t = Instant::now();
     let bytes = format::write_bytes(baked.header, &baked.data).map_err(BakeError::Serialize)?;
@@ -219,8 +226,10 @@ pub fn bake_in_memory(
     build(triangles, p, [0; 16], false, on_phase)
 }
 
-/// An asset baked in memory: the arrays of a file and a header with their
-/// counts (a file's checksums and section table are left zero).
+/// An asset baked in memory: the arrays of a file and a header with what a
+/// walk reads (parameters, root, bounds, frame offset and counts); the
+/// fields that describe a file (magic, version, archive, sections,
+/// checksums) are left zero.
 pub struct Baked {
     pub header: Header,
     pub data: AssetData,
@@ -231,8 +240,8 @@ impl Baked {
         self.data.view(&self.header)
     }
 
-    /// The arrays' bytes: what a file of it would hold, less its header and
-    /// padding.
+    /// The arrays' bytes: what a file of it would hold, less its header,
+    /// rkyv's root record and padding.
     pub fn bytes(&self) -> u64 {
         self.data.section_bytes().iter().sum::<u64>()
             + std::mem::size_of_val(self.data.levels.as_slice()) as u64
@@ -259,6 +268,9 @@ fn build(
     on_phase("preparing triangles");
     let t = Instant::now();
     let source_count = triangles.len();
+    if source_count > u32::MAX as usize {
+        return Err(BakeError::TooManyIndices { what: "triangles" });
+    }
     let mut dropped_degenerate = 0;
     let mut dropped_nonfinite = 0;
     let mut kept = Vec::with_capacity(source_count);
@@ -277,14 +289,10 @@ fn build(
             source_triangles: source_count,
         });
     }
-    // The triangles alone may not fit an archive, or be indexed: refuse
-    // before any work.
+    // The triangles alone may not fit an archive: refuse before any work.
     let tri_bytes = source_count as u64 * 36;
     if file && tri_bytes > format::MAX_ARCHIVE_BYTES {
         return Err(BakeError::TooLarge { bytes: tri_bytes });
-    }
-    if source_count > u32::MAX as usize {
-        return Err(BakeError::TooManyIndices { what: "triangles" });
     }
     let (lo, hi) = kept
         .par_iter()
@@ -356,6 +364,12 @@ fn build(
         });
     };
     drop(kept);
+    // Nodes are numbered in 32 bits too (unreachable within an archive).
+    if tree.children.len() > u32::MAX as usize {
+        return Err(BakeError::TooManyIndices {
+            what: "inner nodes",
+        });
+    }
     seconds.tree = t.elapsed().as_secs_f64();
     // Every array's size is known now; refuse before the line spaces.
     let nodes = tree.children.len() as u64;
@@ -429,23 +443,6 @@ fn build(
         seconds,
     };
     Ok((Baked { header, data }, report))
-}
-
-/// Each source triangle's vertices; not finite where an index is out of
-/// range (such a triangle is dropped as one).
-fn source_triangles(mesh: &TriMesh) -> Vec<[f32; 9]> {
-    mesh.triangles
-        .par_iter()
-        .map(|t| {
-            let mut out = [f32::NAN; 9];
-            for (k, &i) in t.iter().enumerate() {
-                if let Some(p) = mesh.positions.get(i as usize) {
-                    out[3 * k..3 * k + 3].copy_from_slice(p);
-                }
-            }
-            out
-        })
-        .collect()
 }
 
 /// A translation that brings a mesh far from the origin near it *exactly*:

@@ -159,50 +159,39 @@ pub fn build(
     Some(tree)
 }
 
-/// A triangle's vertices in double precision, and per axis the first and
-/// last cell of size `cs` (of the grid from `root_min`) that its bounding box
-/// widened by `margin` touches: the only cells it can overlap.
-fn box_cells(
-    root_min: DVec3,
-    cs: f64,
-    margin: f64,
-    tri: &[f32; 9],
-) -> ([DVec3; 3], [(i64, i64); 3]) {
-    let v: [DVec3; 3] = std::array::from_fn(|k| {
-        DVec3::new(
-            tri[3 * k] as f64,
-            tri[3 * k + 1] as f64,
-            tri[3 * k + 2] as f64,
-        )
-    });
-    let lo = v[0].min(v[1]).min(v[2]);
-    let hi = v[0].max(v[1]).max(v[2]);
-    let cells = std::array::from_fn(|k| {
-        (
-            ((lo[k] - margin - root_min[k]) / cs).floor() as i64,
-            ((hi[k] + margin - root_min[k]) / cs).floor() as i64,
-        )
-    });
-    (v, cells)
-}
-
-/// Per level, an upper bound on the (cell, triangle) references a build of
-/// `kept` makes: the cells inside the root that each triangle's widened
-/// bounding box touches, the only ones [`build`] tests it against.
-pub fn max_refs_per_level(grid: Grid, tris: &[[f32; 9]], kept: &[u32]) -> Vec<f64> {
-    let root_min = grid.root_min.as_dvec3();
+/// Per level, about how many (cell, triangle) references a build of `kept`
+/// makes, from each triangle's shape: the columns of cells along the axis
+/// `w` its normal points most along that its projection touches (the
+/// projection widened by a cell: area, extents and a cell), times the cells
+/// of a column it crosses (its plane's rise across a widened cell, or its
+/// own extent along `w`, plus one). An expectation over where the grid
+/// falls, quadratic in a triangle's size as its references are.
+pub fn refs_per_level(grid: Grid, tris: &[[f32; 9]], kept: &[u32]) -> Vec<f64> {
     let margin = grid.root_size as f64 * CELL_MARGIN;
     (0..grid.depth)
         .map(|level| {
             let cs = grid.cell_size(level);
-            let last = (grid.n as i64).pow(level + 1) - 1;
+            let s = cs + 2.0 * margin;
+            let cells = f64::from(grid.n).powi(level as i32 + 1);
             kept.par_iter()
                 .map(|&t| {
-                    let (_, cells) = box_cells(root_min, cs, margin, &tris[t as usize]);
-                    cells
-                        .iter()
-                        .map(|&(a, b)| (b.min(last) - a.max(0) + 1).max(0) as f64)
-                        .product::<f64>()
+                    let v = &tris[t as usize];
+                    let v: [DVec3; 3] = std::array::from_fn(|k| {
+                        DVec3::new(v[3 * k].into(), v[3 * k + 1].into(), v[3 * k + 2].into())
+                    });
+                    let a = (v[1] - v[0]).cross(v[2] - v[0]).abs();
+                    let ext = v[0].max(v[1]).max(v[2]) - v[0].min(v[1]).min(v[2]);
+                    let w = if a.x >= a.y && a.x >= a.z {
+                        0
+                    } else if a.y >= a.z {
+                        1
+                    } else {
+                        2
+                    };
+                    let (p, q) = ((w + 1) % 3, (w + 2) % 3);
+                    let columns = (0.5 * a[w] + s * (ext[p] + ext[q]) + s * s) / (cs * cs);
+                    let along = ((a[p] + a[q]) / a[w] * s).min(ext[w]) + 2.0 * margin;
+                    columns.min(cells * cells) * (along / cs + 1.0).min(cells)
                 })
                 .sum()
         })
@@ -219,10 +208,19 @@ fn overlaps(
     base: [u32; 3],
     tri: &[f32; 9],
 ) -> impl Iterator<Item = usize> {
-    let (v, cells) = box_cells(root_min, cs, margin, tri);
+    let v: [DVec3; 3] = std::array::from_fn(|k| {
+        DVec3::new(
+            tri[3 * k] as f64,
+            tri[3 * k + 1] as f64,
+            tri[3 * k + 2] as f64,
+        )
+    });
+    let lo = v[0].min(v[1]).min(v[2]);
+    let hi = v[0].max(v[1]).max(v[2]);
     // Candidate child range from the triangle's bounds, clamped to the node.
     let range = |k: usize| {
-        let (a, b) = (cells[k].0 - base[k] as i64, cells[k].1 - base[k] as i64);
+        let a = ((lo[k] - margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
+        let b = ((hi[k] + margin - root_min[k]) / cs).floor() as i64 - base[k] as i64;
         (a.max(0) as u32, b.min(n as i64 - 1))
     };
     let (x0, x1) = range(0);
@@ -271,5 +269,50 @@ mod tests {
         let tree = build(small, &across, &[0], 100_000, |_| {}).unwrap();
         assert_eq!(tree.leaf_offsets.len() - 1, tree.leaf_tris.len());
         assert!(build(small, &across, &[0], tree.leaf_tris.len() - 1, |_| {}).is_none());
+    }
+
+    /// The estimate that sizes a bake's memory follows real builds, from
+    /// triangles far smaller than a cell to ones across the root, tilted
+    /// and along the axes.
+    #[test]
+    fn reference_estimates_follow_real_builds() {
+        let big = [
+            [-0.9, -0.8, -0.7, 0.9, -0.2, 0.1, -0.3, 0.8, 0.6],
+            [-0.9, -0.9, 0.2, 0.9, -0.9, 0.2, 0.0, 0.9, 0.2],
+        ];
+        let sphere = |subdivisions| {
+            let tris = crate::mesh::generate::icosphere(subdivisions).corners();
+            tris.into_iter()
+                .map(|t| t.map(|c| 0.9 * c))
+                .collect::<Vec<_>>()
+        };
+        let (coarse, fine) = (sphere(3), sphere(6));
+        let shapes = [
+            ("two big", &big[..], &[(4, 2), (6, 3), (8, 3), (16, 2)][..]),
+            (
+                "a coarse sphere's",
+                &coarse,
+                &[(4, 2), (6, 3), (8, 3), (16, 2)],
+            ),
+            ("a fine sphere's", &fine, &[(2, 2), (4, 2), (6, 2)]),
+        ];
+        for (what, tris, grids) in shapes {
+            let kept: Vec<u32> = (0..tris.len() as u32).collect();
+            for &(n, depth) in grids {
+                let grid = Grid {
+                    root_min: Vec3::splat(-1.0),
+                    root_size: 2.0,
+                    n,
+                    depth,
+                };
+                let real = build(grid, tris, &kept, usize::MAX, |_| {}).unwrap();
+                let real = real.leaf_tris.len() as f64;
+                let est = refs_per_level(grid, tris, &kept)[depth as usize - 1];
+                assert!(
+                    est >= 0.9 * real && est <= 1.25 * real,
+                    "{what} triangles at {n}, {depth}: {est:.0} estimated, {real} built"
+                );
+            }
+        }
     }
 }

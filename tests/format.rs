@@ -249,18 +249,7 @@ fn in_memory_bakes_hold_what_files_hold() {
     let p = linespace::bake::Params { n: 4, depth: 2 };
     let (bytes, file) = linespace::bake::bake(&mesh, p, [0; 16], &mut |_| {}).unwrap();
     let asset = Asset::from_bytes(&bytes).unwrap();
-    let tris = mesh
-        .triangles
-        .iter()
-        .map(|t| {
-            let mut out = [0.0; 9];
-            for k in 0..3 {
-                out[3 * k..3 * k + 3].copy_from_slice(&mesh.positions[t[k] as usize]);
-            }
-            out
-        })
-        .collect();
-    let (baked, mem) = linespace::bake::bake_in_memory(tris, p, &mut |_| {}).unwrap();
+    let (baked, mem) = linespace::bake::bake_in_memory(mesh.corners(), p, &mut |_| {}).unwrap();
     assert_eq!((mem.dropped_degenerate, mem.dropped_nonfinite), (1, 1));
     assert_ne!(asset.header.frame_offset, [0.0; 3]);
     assert!(baked.data == asset.to_data(), "the arrays differ");
@@ -300,6 +289,9 @@ fn in_memory_bakes_hold_what_files_hold() {
         )
     );
     assert_eq!(file.section_bytes, mem.section_bytes);
+    let lens: Vec<u64> = asset.header.sections.iter().map(|s| s.len).collect();
+    let reported: Vec<u64> = file.section_bytes.iter().map(|s| s.1).collect();
+    assert_eq!(lens, reported, "the file's section table");
     let arrays: u64 = file.section_bytes.iter().map(|s| s.1).sum();
     assert_eq!(baked.bytes(), arrays + 8 * u64::from(p.depth));
     assert!(file.file_bytes > baked.bytes() && mem.file_bytes == 0);

@@ -444,17 +444,7 @@ fn make_solid(shape: Shape) -> Option<Solid> {
         Shape::Spot => {
             let m = real_mesh("spot.obj")?;
             // Inside: odd crossing parity along five random directions, all agreeing.
-            let tris: Vec<[f32; 9]> = m
-                .triangles
-                .iter()
-                .map(|t| {
-                    let mut out = [0.0; 9];
-                    for k in 0..3 {
-                        out[3 * k..3 * k + 3].copy_from_slice(&m.positions[t[k] as usize]);
-                    }
-                    out
-                })
-                .collect();
+            let tris = m.corners();
             let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
             for p in &m.positions {
                 lo = lo.min(Vec3::from(*p));

@@ -19,6 +19,27 @@ pub struct TriMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+impl TriMesh {
+    /// Each triangle's three corners as nine coordinates (what a bake
+    /// reads); not finite where an index is out of range, so that a bake
+    /// drops such a triangle as it drops any non-finite one.
+    pub fn corners(&self) -> Vec<[f32; 9]> {
+        use rayon::prelude::*;
+        self.triangles
+            .par_iter()
+            .map(|t| {
+                let mut out = [f32::NAN; 9];
+                for (k, &i) in t.iter().enumerate() {
+                    if let Some(p) = self.positions.get(i as usize) {
+                        out[3 * k..3 * k + 3].copy_from_slice(p);
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+}
+
 /// Why a mesh could not be loaded. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
