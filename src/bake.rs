@@ -120,8 +120,8 @@ pub fn check_params(p: Params) -> Result<(), BakeError> {
 
 /// An upper-end estimate of the memory a bake still allocates once its
 /// triangles and their index list are in place: the tree and line spaces,
-/// and the largest level's build (its (key, triangle) entries, gathered and
-/// then concatenated, beside the lists they come from and go to), or for a
+/// and the largest level's build (its (child, triangle) pairs beside the
+/// lists they come from and go to), or for a
 /// file its archive and that archive's copy. A level's references are
 /// [`ntree::refs_per_level`]'s expectation plus a quarter (its tests find
 /// real builds within 0.9–1.25× of it).
@@ -136,9 +136,10 @@ fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u
     {
         let next = 1.25 * next;
         tree += nodes * node_bytes;
-        // Entries 16 B (twice over), the next list 4, its offsets and
-        // coordinates 20 per filled child (at most one per reference).
-        build = build.max(refs * 4.0 + next * (2.0 * 16.0 + 4.0 + 20.0));
+        // Pairs 8 B (up to twice that while a node's grow), the next list
+        // 4, its offsets and coordinates 20 per filled child (at most one
+        // per reference).
+        build = build.max(refs * 4.0 + next * (16.0 + 4.0 + 20.0));
         nodes = next.min(f64::from(n).powi(3 * (level as i32 + 1)));
         refs = next;
     }

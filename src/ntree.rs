@@ -61,7 +61,6 @@ pub fn build(
     mut on_level: impl FnMut(u32),
 ) -> Option<NTree> {
     let n = grid.n;
-    let cells = (n * n * n) as usize;
     let wo = occupancy_words(n);
     let mut tree = NTree {
         n,
@@ -82,12 +81,14 @@ pub fn build(
         });
         let cs = grid.cell_size(level);
         let margin = grid.root_size as f64 * CELL_MARGIN;
-        // (node, child) keys of every overlap, in node order then triangle
-        // order; past the budget, the remaining nodes are not expanded.
+        // Per node, the (child, triangle) pairs of its overlaps, sorted (each
+        // node's own: the nodes are in order already, and 8 bytes a pair
+        // with no concatenation keep the largest level's build small); past
+        // the budget, the remaining nodes are not expanded.
         let made = AtomicUsize::new(0);
-        let entries: Vec<(u64, u32)> = (0..coords.len())
+        let pairs: Vec<Vec<(u32, u32)>> = (0..coords.len())
             .into_par_iter()
-            .flat_map_iter(|node| {
+            .map(|node| {
                 let base = coords[node].map(|c| c * n);
                 let mut keys = Vec::new();
                 for &t in &list[offsets[node]..offsets[node + 1]] {
@@ -96,43 +97,45 @@ pub fn build(
                     }
                     keys.extend(
                         overlaps(root_min, cs, margin, n, base, &tris[t as usize])
-                            .map(|child| ((node * cells + child) as u64, t)),
+                            .map(|child| (child as u32, t)),
                     );
                 }
                 made.fetch_add(keys.len(), Ordering::Relaxed);
+                keys.sort_unstable();
                 keys
             })
             .collect();
-        if made.load(Ordering::Relaxed) > max_refs {
+        let made = made.load(Ordering::Relaxed);
+        if made > max_refs {
             return None;
         }
-        let mut entries = entries;
-        entries.par_sort_unstable();
-        // Walk runs of equal keys: each is a filled child and its triangles.
+        // Walk runs of equal children: each is a filled child and its
+        // triangles.
         let last = level + 1 == grid.depth;
         let mut next_coords = Vec::new();
         let mut next_offsets = vec![0usize];
-        let mut next_list = Vec::with_capacity(entries.len());
+        let mut next_list = Vec::with_capacity(made);
         let mut occ = vec![OccWord::default(); coords.len() * wo];
         let mut filled = vec![0u32; coords.len()];
-        let mut i = 0;
-        while i < entries.len() {
-            let key = entries[i].0;
-            let (node, child) = ((key / cells as u64) as usize, (key % cells as u64) as usize);
-            while i < entries.len() && entries[i].0 == key {
-                next_list.push(entries[i].1);
-                i += 1;
+        for (node, keys) in pairs.into_iter().enumerate() {
+            let mut i = 0;
+            while i < keys.len() {
+                let child = keys[i].0 as usize;
+                while i < keys.len() && keys[i].0 as usize == child {
+                    next_list.push(keys[i].1);
+                    i += 1;
+                }
+                next_offsets.push(next_list.len());
+                occ[node * wo + child / 32].bits |= 1 << (child % 32);
+                filled[node] += 1;
+                let c = coords[node];
+                let nn = n as usize;
+                next_coords.push([
+                    c[0] * n + (child % nn) as u32,
+                    c[1] * n + ((child / nn) % nn) as u32,
+                    c[2] * n + (child / (nn * nn)) as u32,
+                ]);
             }
-            next_offsets.push(next_list.len());
-            occ[node * wo + child / 32].bits |= 1 << (child % 32);
-            filled[node] += 1;
-            let c = coords[node];
-            let nn = n as usize;
-            next_coords.push([
-                c[0] * n + (child % nn) as u32,
-                c[1] * n + ((child / nn) % nn) as u32,
-                c[2] * n + (child / (nn * nn)) as u32,
-            ]);
         }
         // First-child indices and ranks.
         let mut child_base = if last { 0 } else { first + coords.len() as u32 };
