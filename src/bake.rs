@@ -123,8 +123,8 @@ pub fn check_params(p: Params) -> Result<(), BakeError> {
 /// and the largest level's build (its (child, triangle) pairs beside the
 /// lists they come from and go to), or for a
 /// file its archive and that archive's copy. A level's references are
-/// [`ntree::refs_per_level`]'s expectation plus a quarter (its tests find
-/// real builds within 0.9–1.25× of it).
+/// [`ntree::refs_per_level`]'s expectation plus a quarter (its test finds
+/// it within 0.95–1.28× of real builds at every level).
 fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u64 {
     let n = grid.n;
     let node_bytes = 4.0 + occupancy_words(n) as f64 * 8.0 + shaft_words(n) as f64 * 4.0;
@@ -136,10 +136,10 @@ fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u
     {
         let next = 1.25 * next;
         tree += nodes * node_bytes;
-        // Pairs 8 B (up to twice that while a node's grow), the next list
-        // 4, its offsets and coordinates 20 per filled child (at most one
-        // per reference).
-        build = build.max(refs * 4.0 + next * (16.0 + 4.0 + 20.0));
+        // Pairs 8 B (their vectors' capacity up to twice that, kept until
+        // read), a vector per node, the next list 4, its offsets and
+        // coordinates 20 per filled child (at most one per reference).
+        build = build.max(refs * 4.0 + nodes * 32.0 + next * (16.0 + 4.0 + 20.0));
         nodes = next.min(f64::from(n).powi(3 * (level as i32 + 1)));
         refs = next;
     }

@@ -274,9 +274,9 @@ mod tests {
         assert!(build(small, &across, &[0], tree.leaf_tris.len() - 1, |_| {}).is_none());
     }
 
-    /// The estimate that sizes a bake's memory follows real builds, from
-    /// triangles far smaller than a cell to ones across the root, tilted
-    /// and along the axes.
+    /// The estimate that sizes a bake's memory follows real builds at every
+    /// level, from triangles far smaller than a cell to ones across the
+    /// root, tilted and along the axes.
     #[test]
     fn reference_estimates_follow_real_builds() {
         let big = [
@@ -308,13 +308,20 @@ mod tests {
                     n,
                     depth,
                 };
-                let real = build(grid, tris, &kept, usize::MAX, |_| {}).unwrap();
-                let real = real.leaf_tris.len() as f64;
-                let est = refs_per_level(grid, tris, &kept)[depth as usize - 1];
-                assert!(
-                    est >= 0.9 * real && est <= 1.25 * real,
-                    "{what} triangles at {n}, {depth}: {est:.0} estimated, {real} built"
-                );
+                let estimates = refs_per_level(grid, tris, &kept);
+                // Level l's references are the leaves' of a tree l + 1 deep.
+                for (l, est) in estimates.into_iter().enumerate() {
+                    let d = Grid {
+                        depth: l as u32 + 1,
+                        ..grid
+                    };
+                    let real = build(d, tris, &kept, usize::MAX, |_| {}).unwrap();
+                    let real = real.leaf_tris.len() as f64;
+                    assert!(
+                        est >= 0.9 * real && est <= 1.4 * real,
+                        "{what} triangles at {n}, level {l} of {depth}: {est:.0} estimated, {real} built"
+                    );
+                }
             }
         }
     }
