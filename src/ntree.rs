@@ -18,6 +18,10 @@ use crate::geom::tri_box_overlap;
 /// neighbouring cell still meets it (see the spec's "Robustness").
 pub const CELL_MARGIN: f64 = 1.0 / 65536.0;
 
+/// Triangles of one node that one thread tests; a node holding more is
+/// split among the threads.
+const SPLIT: usize = 1 << 16;
+
 /// The tree's topology and leaf lists, in the file's record layout.
 #[derive(Debug, Default)]
 pub struct NTree {
@@ -90,18 +94,34 @@ pub fn build(
             .into_par_iter()
             .map(|node| {
                 let base = coords[node].map(|c| c * n);
-                let mut keys = Vec::new();
-                for &t in &list[offsets[node]..offsets[node + 1]] {
-                    if made.load(Ordering::Relaxed) + keys.len() > max_refs {
-                        break;
+                let pairs_of = |ts: &[u32]| {
+                    let mut keys = Vec::new();
+                    for &t in ts {
+                        if made.load(Ordering::Relaxed) + keys.len() > max_refs {
+                            break;
+                        }
+                        keys.extend(
+                            overlaps(root_min, cs, margin, n, base, &tris[t as usize])
+                                .map(|child| (child as u32, t)),
+                        );
                     }
-                    keys.extend(
-                        overlaps(root_min, cs, margin, n, base, &tris[t as usize])
-                            .map(|child| (child as u32, t)),
-                    );
+                    made.fetch_add(keys.len(), Ordering::Relaxed);
+                    keys
+                };
+                let ts = &list[offsets[node]..offsets[node + 1]];
+                if ts.len() <= SPLIT {
+                    let mut keys = pairs_of(ts);
+                    keys.sort_unstable();
+                    return keys;
                 }
-                made.fetch_add(keys.len(), Ordering::Relaxed);
-                keys.sort_unstable();
+                // A node of many triangles (the root above all) is shared
+                // among the threads; each part is freed as it is copied.
+                let parts: Vec<Vec<(u32, u32)>> = ts.par_chunks(SPLIT).map(pairs_of).collect();
+                let mut keys = Vec::with_capacity(parts.iter().map(Vec::len).sum());
+                for part in parts {
+                    keys.extend_from_slice(&part);
+                }
+                keys.par_sort_unstable();
                 keys
             })
             .collect();
