@@ -136,11 +136,14 @@ fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u
     {
         let next = 1.25 * next;
         tree += nodes * node_bytes;
+        // Filled children: at most one per reference, and no more than
+        // the level's cells.
+        let filled = next.min(f64::from(n).powi(3 * (level as i32 + 1)));
         // Pairs 8 B (their vectors' capacity up to twice that, kept until
-        // read), a vector per node, the next list 4, its offsets and
-        // coordinates 20 per filled child (at most one per reference).
-        build = build.max(refs * 4.0 + nodes * 32.0 + next * (16.0 + 4.0 + 20.0));
-        nodes = next.min(f64::from(n).powi(3 * (level as i32 + 1)));
+        // read), a vector per node, the next list 4, and per filled child
+        // its offset and coordinates 20.
+        build = build.max(refs * 4.0 + nodes * 32.0 + next * (16.0 + 4.0) + filled * 20.0);
+        nodes = filled;
         refs = next;
     }
     let tris_bytes = tris.len() as f64 * 36.0;
