@@ -121,10 +121,10 @@ pub fn check_params(p: Params) -> Result<(), BakeError> {
 /// An upper-end estimate of the memory a bake still allocates once its
 /// triangles and their index list are in place: the tree and line spaces,
 /// and the largest level's build (its (child, triangle) pairs beside the
-/// lists they come from and go to), or for a
-/// file its archive and that archive's copy. A level's references are
-/// [`ntree::refs_per_level`]'s expectation plus a quarter (its test finds
-/// it within 0.95–1.28× of real builds at every level).
+/// lists they come from and go to), or for a file its archive and that
+/// archive's copy. A level's references are [`ntree::refs_per_level`]'s
+/// expectation plus a quarter (its test finds it within 0.95–1.28× of real
+/// builds at every level).
 fn estimate_memory(tris: &[[f32; 9]], kept: &[u32], grid: Grid, file: bool) -> u64 {
     let n = grid.n;
     let node_bytes = 4.0 + occupancy_words(n) as f64 * 8.0 + shaft_words(n) as f64 * 4.0;
