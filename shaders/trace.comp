@@ -461,7 +461,17 @@ bool walk(AssetRecord A, Prep p, float tmin, float tmax, bool any, Early early,
         stack_[sp].idx[axis] = ni;
         stack_[sp].next[axis] = madd(stack_[sp].base[axis], float(ni + (w_pos[axis] ? 1 : 0)), sc[axis]);
         stack_[sp].t_cur = t_exit;
-        bool exhausted = uint(ni) >= n || t_exit > f_end;
+        bool left = uint(ni) >= n;
+        if (left && addp(t_exit, slack) < f_end) {
+            // As on the CPU: this node's boundary, rounded apart from its
+            // parent's, is crossed before the parent's cell ends (along an
+            // axis the direction barely moves on); the ray runs along the
+            // boundary, so it stays in this boundary cell until then.
+            stack_[sp].idx[axis] = ni - step_[axis];
+            stack_[sp].next[axis] = INF;
+            left = false;
+        }
+        bool exhausted = left || t_exit > f_end;
         uint lin = uint(idx.x + nn * (idx.y + nn * idx.z));
         OccWord word = occupancy.o[node * A.occupancy_words + (lin >> 5)];
         uint bits = word.bits;

@@ -22,7 +22,7 @@
 //! with the same answers bit for bit: the packet's rays share one walk.
 //!
 //! Robustness: directions are scaled by a power of two (exact) and components
-//! below `2^-100` of the largest are replaced by ±`2^-100` for stepping only, so
+//! below `2^-80` of the largest are replaced by ±`2^-80` for stepping only, so
 //! no reciprocal is infinite and no `0·∞` arises; triangle tests always use the
 //! caller's ray. Origins farther than a few root sizes away are moved (for
 //! stepping only) to the root's entry point, computed in double precision, so
@@ -1204,7 +1204,19 @@ impl<'a> Tracer<'a> {
             f.lin += w.lin_step[axis];
             let t_exit = tn[axis];
             f.t_cur = t_exit;
-            let left = ((i.lt(zero) | i.ge(nf4)) & on).bits() != 0;
+            let mut left = ((i.lt(zero) | i.ge(nf4)) & on).bits() != 0;
+            if left && t_exit + w.slack < f.t_end {
+                // The node's boundary, rounded apart from its parent's, is
+                // crossed before the parent's cell ends: along an axis the
+                // direction barely moves on, both `t`s are huge products
+                // whose difference is rounding, and leaving here would skip
+                // the rest of the parent's cell. The ray runs along the
+                // boundary, so it stays in this boundary cell until then.
+                f.idx = idx;
+                f.next = F4::select(on, F4::splat(f32::INFINITY), f.next);
+                f.lin -= w.lin_step[axis];
+                left = false;
+            }
             let exhausted = left || t_exit > f.t_end;
             let mut pushed = false;
             if let Some(child) = self.child_at(f.node, lin) {
@@ -1403,8 +1415,14 @@ fn rebase(origin: Vec3, dir: Vec3, root_min: Vec3, root_size: f32) -> Option<(Ve
     Some((o.as_vec3(), t_total))
 }
 
-/// Smallest direction component used for stepping (relative to the largest, 1..2).
-pub(crate) const TINY: f32 = 7.888_609e-31; // 2^-100
+/// Smallest direction component used for stepping (relative to the largest,
+/// 1..2). Its reciprocal times the largest cell a bake allows
+/// ([`crate::bake::MAX_EXTENT`], 2^40) and the few root sizes an origin may
+/// lie from the root stays below f32's range (2^123 at most): with 2^-100,
+/// meshes wider than about 3·10^8 overflowed the stepping constants to
+/// infinity and lost hits. The stepping line drifts from the caller's by at
+/// most 2^-80 of its length, far inside the cell margin.
+pub(crate) const TINY: f32 = 8.271_806e-25; // 2^-80
 
 /// `b` moved by `by` (in f64), rounded away from `b`: a bound that stays
 /// outside the box it widens.
