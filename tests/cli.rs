@@ -736,6 +736,89 @@ fn outputs_are_checked_before_the_work() {
     }
 }
 
+/// `--stats-json` never replaces what the render reads (the scene, a source
+/// mesh, a baked asset) or the images it writes, and a frame whose path is
+/// a folder fails before any frame is written.
+#[test]
+fn stats_never_replace_inputs_and_frame_paths_are_checked_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenes = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes");
+    let scene = dir.path().join("default.ron");
+    std::fs::copy(format!("{scenes}/default.ron"), &scene).unwrap();
+    let meshes = dir.path().join("meshes");
+    std::fs::create_dir(&meshes).unwrap();
+    for e in std::fs::read_dir(format!("{scenes}/meshes")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), meshes.join(e.file_name())).unwrap();
+    }
+    let files = |p: &Path| -> Vec<Vec<u8>> {
+        let mut v: Vec<_> = std::fs::read_dir(p)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v.iter()
+            .filter(|p| p.is_file())
+            .map(|p| std::fs::read(p).unwrap())
+            .collect()
+    };
+    let s = scene.to_str().unwrap();
+    let render = |extra: &[&str]| {
+        let mut args = vec![s, "--width", "16", "--height", "12", "-q"];
+        args.extend_from_slice(extra);
+        run(LSRENDER, &args, "")
+    };
+    // Bakes the meshes once, beside them.
+    assert!(render(&["--no-output"]).status.success());
+    let (scene_before, meshes_before) = (std::fs::read(&scene).unwrap(), files(&meshes));
+    let lsb = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "lsb"))
+        .expect("a bake beside its mesh");
+    let img = dir.path().join("out/a.png");
+    let frame1 = dir.path().join("out/a-0001.png");
+    for (stats, extra, what) in [
+        (scene.clone(), vec![], "which this render reads"),
+        (meshes.join("sphere.obj"), vec![], "which this render reads"),
+        (lsb, vec![], "which this render reads"),
+        (
+            img.clone(),
+            vec!["-o", img.to_str().unwrap()],
+            "which this render writes",
+        ),
+        (
+            frame1.clone(),
+            vec!["-o", img.to_str().unwrap(), "--frames", "2"],
+            "which this render writes",
+        ),
+    ] {
+        let mut args = extra.clone();
+        args.extend_from_slice(&["--stats-json", stats.to_str().unwrap()]);
+        let o = render(&args);
+        assert!(
+            !o.status.success() && text(&o.stderr).contains(what),
+            "{}: {}",
+            stats.display(),
+            text(&o.stderr)
+        );
+    }
+    assert_eq!(std::fs::read(&scene).unwrap(), scene_before);
+    assert_eq!(files(&meshes), meshes_before);
+    assert!(!img.exists() && !frame1.exists());
+    std::fs::create_dir_all(&frame1).unwrap();
+    let o = render(&["-o", img.to_str().unwrap(), "--frames", "3"]);
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("a-0001.png: is a folder"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(
+        !dir.path().join("out/a-0000.png").exists(),
+        "no frame before the failure"
+    );
+}
+
 /// An animation whose transform turns singular at frame 2 fails before any
 /// frame is written.
 #[test]

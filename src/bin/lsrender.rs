@@ -335,6 +335,36 @@ fn global_params(a: &SceneArgs) -> Params {
     }
 }
 
+/// Refuses a `--stats-json` path that names the scene, a file it reads (a
+/// source mesh or a baked asset) or an image it writes: the statistics
+/// would replace it.
+fn check_stats_path(stats: &Path, scene: &Scene, images: &[PathBuf]) -> Result<()> {
+    let inputs = std::iter::once(&scene.path)
+        .chain((scene.assets.iter()).flat_map(|a| [&a.origin.source, &a.origin.path]));
+    for p in inputs {
+        if linespace::output::same_file(stats, p) {
+            bail!(
+                "--stats-json {}: that is {}, which this render reads",
+                stats.display(),
+                p.display()
+            );
+        }
+    }
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_owned());
+    let s = absolute(stats);
+    if let Some(img) = images
+        .iter()
+        .find(|i| absolute(i) == s || linespace::output::same_file(stats, i))
+    {
+        bail!(
+            "--stats-json {}: that is the image {}, which this render writes",
+            stats.display(),
+            img.display()
+        );
+    }
+    Ok(())
+}
+
 /// The image path of frame `k` of `frames`.
 fn frame_path(base: &Path, k: u32, frames: u32) -> PathBuf {
     if frames == 1 {
@@ -401,6 +431,21 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     linespace::render::world::check_frames(&scene, frames)?;
     if !a.no_output && a.output.is_none() {
         probe(&output)?;
+    }
+    // The first frame's probe stands for every frame's folder; a frame's own
+    // path may still be taken by a folder.
+    let images: Vec<PathBuf> = if a.no_output {
+        Vec::new()
+    } else {
+        (0..frames)
+            .map(|k| frame_path(&output, k, frames))
+            .collect()
+    };
+    if let Some(p) = images.iter().find(|p| p.is_dir()) {
+        bail!("writing {}: is a folder", p.display());
+    }
+    if let Some(stats) = &a.stats_json {
+        check_stats_path(stats, &scene, &images)?;
     }
     let gp = global_params(&a.scene_args);
     let global = (mode == Mode::Global)

@@ -19,6 +19,8 @@ use crate::format::Asset;
 /// How an asset was obtained, for reports.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Origin {
+    /// The file the scene names: a source mesh, or the `.lsb` itself.
+    pub source: PathBuf,
     /// The `.lsb` file mapped.
     pub path: PathBuf,
     /// Seconds spent baking (0 when a valid file existed).
@@ -86,6 +88,7 @@ pub fn resolve_part(
         return Ok((
             asset,
             Origin {
+                source: path.to_owned(),
                 path: path.to_owned(),
                 bake_seconds: 0.0,
                 check_seconds: 0.0,
@@ -112,6 +115,7 @@ pub fn resolve_part(
                 return Ok((
                     asset,
                     Origin {
+                        source: path.to_owned(),
                         path: c.clone(),
                         bake_seconds: 0.0,
                         check_seconds,
@@ -171,6 +175,7 @@ pub fn resolve_part(
     Ok((
         asset,
         Origin {
+            source: path.to_owned(),
             path: c.clone(),
             bake_seconds,
             check_seconds,

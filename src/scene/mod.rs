@@ -151,6 +151,7 @@ impl Scene {
                 name,
                 asset,
                 origin: cache::Origin {
+                    source: path.to_owned(),
                     path: path.to_owned(),
                     bake_seconds: 0.0,
                     check_seconds: 0.0,
@@ -418,7 +419,10 @@ fn rotation(r: &RotationDesc) -> Result<DQuat, String> {
         RotationDesc::Quat(q) => {
             let q = DQuat::from_array(q);
             if !(q.length() > 0.0 && q.is_finite()) {
-                return Err(format!("rotation quaternion {q:?} is zero or not finite"));
+                return Err(format!(
+                    "rotation quaternion {:?} is zero or not finite",
+                    q.to_array()
+                ));
             }
             q.normalize()
         }
@@ -515,7 +519,10 @@ fn animation(a: &AnimationDesc, pivot: DVec3) -> Result<Animation, String> {
                 return Err("animation velocity is not finite".into());
             }
             if *degrees != 0.0 && !(axis.length() > 0.0 && axis.is_finite()) {
-                return Err(format!("animation axis {axis:?} is zero or not finite"));
+                return Err(format!(
+                    "animation axis {:?} is zero or not finite",
+                    axis.to_array()
+                ));
             }
             Ok(Animation::Velocity {
                 linear,
