@@ -287,6 +287,14 @@ fn run_bake(a: BakeArgs) -> Result<String> {
         .commit(&bytes)
         .with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
+    if report.dropped_nonfinite > 0 {
+        eprintln!(
+            "lsbake: warning: {}: {} of {} triangles have a NaN or infinite coordinate and were left out",
+            mesh_path.display(),
+            report.dropped_nonfinite,
+            report.source_triangles
+        );
+    }
     if a.json {
         let v = serde_json::json!({
             "mesh": mesh_path,
