@@ -406,6 +406,39 @@ fn gpu_asset_queries_match_the_cpu_on_the_traversal_suite() {
     }
 }
 
+/// The rays an adversarial search found losing hits on the CPU (see
+/// `common::boundary_leak_cases`): the kernel finds the same hits, closest
+/// and any.
+#[test]
+fn gpu_finds_the_hits_of_the_found_boundary_leaks() {
+    let Some(mut dev) = device() else { return };
+    for (what, asset, r) in common::boundary_leak_cases() {
+        let tracer =
+            linespace::trace::Tracer::new(asset.view(), linespace::trace::Accel::LineSpace);
+        let cpu = record(
+            tracer
+                .closest_hit(&r)
+                .map(|h| h.map(|x| (x.t, 0, x.prim, x.u, x.v))),
+        );
+        assert_eq!(cpu.instance, 0, "{what}: the CPU hits {r:?}");
+        let scene = Scene::of_asset(Path::new(&what), asset);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let mut g = GpuScene::new(dev, &world).unwrap();
+        let rays = [RayRecord {
+            origin: r.origin.into(),
+            tmin: r.tmin,
+            dir: r.dir.into(),
+            tmax: r.tmax,
+        }];
+        let (hits, _) = g.trace(&rays, None).unwrap();
+        assert_eq!(hits[0], cpu, "{what}: {r:?}");
+        let (any, _) = g.trace(&rays, Some(Shadow::Exact)).unwrap();
+        assert_eq!(any[0].instance, 1, "{what}: any hit {r:?}");
+        assert_no_messages(&g);
+        dev = g.into_device();
+    }
+}
+
 /// A frame of more than 2^20 pixels is traced in several submissions (each
 /// bounded by the timeout) and still equals the CPU's.
 #[test]

@@ -893,129 +893,15 @@ fn boundary_plane_and_axis_rays_match_brute_force_and_f64() {
     );
 }
 
-/// The unit cube's twelve triangles.
-fn unit_cube() -> TriMesh {
-    let p = [
-        [0., 0., 0.],
-        [1., 0., 0.],
-        [1., 1., 0.],
-        [0., 1., 0.],
-        [0., 0., 1.],
-        [1., 0., 1.],
-        [1., 1., 1.],
-        [0., 1., 1.],
-    ];
-    let t = [
-        [0, 2, 1],
-        [0, 3, 2],
-        [4, 5, 6],
-        [4, 6, 7],
-        [0, 1, 5],
-        [0, 5, 4],
-        [2, 3, 7],
-        [2, 7, 6],
-        [1, 2, 6],
-        [1, 6, 5],
-        [0, 4, 7],
-        [0, 7, 3],
-    ];
-    TriMesh {
-        positions: p.to_vec(),
-        triangles: t.to_vec(),
-    }
-}
-
-/// Rays found by an adversarial search that lost hits: each runs along a
-/// cell boundary with a direction component of zero or nearly (`t`s of
-/// crossings along that axis are huge products whose differences are
-/// rounding, and a child node's exit came out before its parent cell's
-/// end), or, for a mesh wider than about 3·10^8, with a zero component
-/// whose stepping constants overflowed f32. Each must give brute force's
-/// hit, one by one and eight together.
+/// Rays found by an adversarial search that lost hits (see
+/// [`common::boundary_leak_cases`]) give brute force's hit, one by one and
+/// eight together; and axis-parallel rays over meshes up to the extent
+/// limit (whose stepping constants once overflowed f32) do too.
 #[test]
 fn rays_along_boundaries_with_vanishing_direction_components_keep_their_hits() {
-    let f = f32::from_bits;
-    let v = |b: [u32; 3]| Vec3::new(f(b[0]), f(b[1]), f(b[2]));
-    let cube = unit_cube();
-    let cross = TriMesh {
-        positions: vec![
-            [0.5, 0., 0.],
-            [0.5, 1., 0.],
-            [0.5, 1., 1.],
-            [0.5, 0., 1.],
-            [0., 0.5, 0.],
-            [1., 0.5, 0.],
-            [1., 0.5, 1.],
-            [0., 0.5, 1.],
-            [0., 0., 0.5],
-            [1., 0., 0.5],
-            [1., 1., 0.5],
-            [0., 1., 0.5],
-        ],
-        triangles: vec![
-            [0, 1, 2],
-            [0, 2, 3],
-            [4, 5, 6],
-            [4, 6, 7],
-            [8, 9, 10],
-            [8, 10, 11],
-        ],
-    };
-    // (mesh, scale, offset, n, depth, origin and direction in the asset's
-    // frame)
-    let ico = generate::icosphere(1);
-    let cases: [(&TriMesh, f32, Vec3, u32, u32, Vec3, Vec3); 5] = [
-        (
-            &cube,
-            1e6,
-            Vec3::ZERO,
-            5,
-            3,
-            v([0x481c387a, 0x46c07d40, 0x49128219]),
-            v([0xbda4c0cb, 0x3f7ab187, 0x33d6bf95]),
-        ),
-        (
-            &cube,
-            1e-6,
-            Vec3::ZERO,
-            5,
-            2,
-            v([0x34566f0d, 0x357925a4, 0x34566f0c]),
-            v([0x8da24260, 0x3f800000, 0x000116c2]),
-        ),
-        (
-            &cross,
-            1e3,
-            Vec3::new(-1e6, -5e5, 1e6),
-            11,
-            2,
-            v([0xc4635f63, 0xc42d99e5, 0x43c7d0da]),
-            Vec3::Z,
-        ),
-        (
-            &ico,
-            1e6,
-            Vec3::ZERO,
-            3,
-            4,
-            v([0xc8a2eb5b, 0xc93c0fac, 0x496c4c22]),
-            v([0x33d6bf95, 0x33d6bf95, 0xbf800000]),
-        ),
-        (
-            &cube,
-            1e9,
-            Vec3::ZERO,
-            2,
-            2,
-            Vec3::new(2e8, 2e9, 3e8),
-            Vec3::NEG_Y,
-        ),
-    ];
     let mut hits = 0;
-    for (m, s, off, n, depth, o, d) in cases {
-        let asset = bake_mesh(&scaled(m, s, off), n, depth);
+    for (what, asset, r) in boundary_leak_cases() {
         let view = asset.view();
-        let r = Ray::new(o, d);
         let want = Tracer::new(view, Accel::Brute).closest_hit(&r).unwrap();
         hits += want.is_some() as usize;
         for a in [Accel::LineSpace, Accel::Tree] {
@@ -1023,23 +909,27 @@ fn rays_along_boundaries_with_vanishing_direction_components_keep_their_hits() {
             let got = t.closest_hit(&r).unwrap();
             assert!(
                 same_hit(got, want),
-                "{a:?} {r:?} (scale {s}): {got:?}, brute force {want:?}"
+                "{what}: {a:?} {r:?}: {got:?}, brute force {want:?}"
             );
             assert_eq!(
                 t.any_hit(&r).unwrap(),
                 want.is_some(),
-                "{a:?} any hit {r:?}"
+                "{what}: {a:?} any hit {r:?}"
             );
             let (mut eight, mut any) = (Vec::new(), Vec::new());
             t.closest_hits(&[r; 8], &mut eight);
             t.any_hits(&[r; 8], &mut any);
             for (h, a) in eight.into_iter().zip(any) {
-                assert!(same_hit(h.unwrap(), want), "eight together {r:?}");
-                assert_eq!(a.unwrap(), want.is_some(), "eight together, any hit {r:?}");
+                assert!(same_hit(h.unwrap(), want), "{what}: eight together {r:?}");
+                assert_eq!(
+                    a.unwrap(),
+                    want.is_some(),
+                    "{what}: eight together, any hit {r:?}"
+                );
             }
         }
     }
-    assert_eq!(hits, 5, "every case hits");
+    assert_eq!(hits, boundary_leak_cases().len(), "every case hits");
     // Axis-parallel rays over meshes up to the extent limit.
     let mut rng = Rng(0x2_0002);
     let mut compared = 0;

@@ -325,3 +325,136 @@ pub fn sphere_grid(dir: &std::path::Path, count: usize, movers: usize) -> PathBu
     .unwrap();
     p
 }
+
+/// Rays an adversarial search found losing hits, with the assets they lost
+/// them in (rays in the asset's frame): each runs along a cell boundary
+/// with a direction component of zero or nearly, where crossings along that
+/// axis are huge products whose differences are rounding (a child node's
+/// exit came out before its parent cell's end), or, for a mesh wider than
+/// about 3·10^8, has a zero component whose stepping constants overflowed
+/// f32. Each hits.
+pub fn boundary_leak_cases() -> Vec<(String, Asset, Ray)> {
+    let f = f32::from_bits;
+    let v = |b: [u32; 3]| Vec3::new(f(b[0]), f(b[1]), f(b[2]));
+    let cube = unit_cube();
+    let cross = TriMesh {
+        positions: vec![
+            [0.5, 0., 0.],
+            [0.5, 1., 0.],
+            [0.5, 1., 1.],
+            [0.5, 0., 1.],
+            [0., 0.5, 0.],
+            [1., 0.5, 0.],
+            [1., 0.5, 1.],
+            [0., 0.5, 1.],
+            [0., 0., 0.5],
+            [1., 0., 0.5],
+            [1., 1., 0.5],
+            [0., 1., 0.5],
+        ],
+        triangles: vec![
+            [0, 1, 2],
+            [0, 2, 3],
+            [4, 5, 6],
+            [4, 6, 7],
+            [8, 9, 10],
+            [8, 10, 11],
+        ],
+    };
+    // (mesh, scale, offset, n, depth, origin and direction in the asset's
+    // frame)
+    let ico = mesh::generate::icosphere(1);
+    let cases: [(&TriMesh, f32, Vec3, u32, u32, Vec3, Vec3); 5] = [
+        (
+            &cube,
+            1e6,
+            Vec3::ZERO,
+            5,
+            3,
+            v([0x481c387a, 0x46c07d40, 0x49128219]),
+            v([0xbda4c0cb, 0x3f7ab187, 0x33d6bf95]),
+        ),
+        (
+            &cube,
+            1e-6,
+            Vec3::ZERO,
+            5,
+            2,
+            v([0x34566f0d, 0x357925a4, 0x34566f0c]),
+            v([0x8da24260, 0x3f800000, 0x000116c2]),
+        ),
+        (
+            &cross,
+            1e3,
+            Vec3::new(-1e6, -5e5, 1e6),
+            11,
+            2,
+            v([0xc4635f63, 0xc42d99e5, 0x43c7d0da]),
+            Vec3::Z,
+        ),
+        (
+            &ico,
+            1e6,
+            Vec3::ZERO,
+            3,
+            4,
+            v([0xc8a2eb5b, 0xc93c0fac, 0x496c4c22]),
+            v([0x33d6bf95, 0x33d6bf95, 0xbf800000]),
+        ),
+        (
+            &cube,
+            1e9,
+            Vec3::ZERO,
+            2,
+            2,
+            Vec3::new(2e8, 2e9, 3e8),
+            Vec3::NEG_Y,
+        ),
+    ];
+    cases
+        .into_iter()
+        .map(|(m, s, off, n, depth, o, d)| {
+            let what = format!(
+                "{} triangles x{s} +{off} at n {n}, depth {depth}",
+                m.triangles.len()
+            );
+            (
+                what,
+                bake_mesh(&scaled(m, s, off), n, depth),
+                Ray::new(o, d),
+            )
+        })
+        .collect()
+}
+
+/// The unit cube's twelve triangles.
+pub fn unit_cube() -> TriMesh {
+    let p = [
+        [0., 0., 0.],
+        [1., 0., 0.],
+        [1., 1., 0.],
+        [0., 1., 0.],
+        [0., 0., 1.],
+        [1., 0., 1.],
+        [1., 1., 1.],
+        [0., 1., 1.],
+    ];
+    let t = [
+        [0, 2, 1],
+        [0, 3, 2],
+        [4, 5, 6],
+        [4, 6, 7],
+        [0, 1, 5],
+        [0, 5, 4],
+        [2, 3, 7],
+        [2, 7, 6],
+        [1, 2, 6],
+        [1, 6, 5],
+        [0, 4, 7],
+        [0, 7, 3],
+    ];
+    TriMesh {
+        positions: p.to_vec(),
+        triangles: t.to_vec(),
+    }
+}
