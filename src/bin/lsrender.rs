@@ -47,7 +47,8 @@ enum Command {
     /// (tmin, tmax default to 0 and infinity). For an asset (.lsb) the rays are in
     /// the mesh's coordinates and each answer is `t prim u v`; for a scene (.ron)
     /// they are in world coordinates and each answer is `t instance prim u v`.
-    /// `miss` when nothing is hit; `hit` or `miss` with --any-hit.
+    /// `miss` when nothing is hit; `hit` or `miss` with --any-hit. Blank lines
+    /// and `#` comments are skipped and get no answer line.
     Rays {
         /// A baked asset (.lsb) or a scene (.ron, .gltf, .glb).
         target: PathBuf,
