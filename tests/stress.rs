@@ -899,23 +899,15 @@ fn boundary_plane_and_axis_rays_match_brute_force_and_f64() {
 /// limit (whose stepping constants once overflowed f32) do too.
 #[test]
 fn rays_along_boundaries_with_vanishing_direction_components_keep_their_hits() {
+    let cases = boundary_leak_cases();
     let mut hits = 0;
-    for (what, asset, r) in boundary_leak_cases() {
-        let view = asset.view();
+    for (what, asset, r) in &cases {
+        let (view, r) = (asset.view(), *r);
         let want = Tracer::new(view, Accel::Brute).closest_hit(&r).unwrap();
         hits += want.is_some() as usize;
         for a in [Accel::LineSpace, Accel::Tree] {
             let t = Tracer::new(view, a);
-            let got = t.closest_hit(&r).unwrap();
-            assert!(
-                same_hit(got, want),
-                "{what}: {a:?} {r:?}: {got:?}, brute force {want:?}"
-            );
-            assert_eq!(
-                t.any_hit(&r).unwrap(),
-                want.is_some(),
-                "{what}: {a:?} any hit {r:?}"
-            );
+            assert_like_brute(&t, &r, want, &format!("{what}, {a:?}"));
             let (mut eight, mut any) = (Vec::new(), Vec::new());
             t.closest_hits(&[r; 8], &mut eight);
             t.any_hits(&[r; 8], &mut any);
@@ -929,7 +921,7 @@ fn rays_along_boundaries_with_vanishing_direction_components_keep_their_hits() {
             }
         }
     }
-    assert_eq!(hits, boundary_leak_cases().len(), "every case hits");
+    assert_eq!(hits, cases.len(), "every case hits");
     // Axis-parallel rays over meshes up to the extent limit.
     let mut rng = Rng(0x2_0002);
     let mut compared = 0;
@@ -2075,16 +2067,7 @@ fn exercise(asset: &Asset, rng: &mut Rng) {
         if verified {
             let want = tracers[2].closest_hit(&r).unwrap();
             for t in &tracers[..2] {
-                let got = t.closest_hit(&r).unwrap();
-                assert!(
-                    same_hit(got, want),
-                    "a verified file: {r:?}: {got:?}, brute force {want:?}"
-                );
-                assert_eq!(
-                    t.any_hit(&r).unwrap(),
-                    want.is_some(),
-                    "a verified file: {r:?}"
-                );
+                assert_like_brute(t, &r, want, "a verified file");
             }
         }
         for t in &tracers {

@@ -8,7 +8,7 @@ use glam::Vec3;
 use linespace::bake::{self, Params};
 use linespace::format::Asset;
 use linespace::mesh::{self, TriMesh};
-use linespace::trace::{Hit, Ray, Shadow};
+use linespace::trace::{Hit, Ray, Shadow, Tracer};
 
 /// Whether a missing requirement may be skipped: not under CI, where it is
 /// a failure naming `what`.
@@ -119,6 +119,21 @@ pub fn same_hit(a: Option<Hit>, b: Option<Hit>) -> bool {
         (Some(a), Some(b)) => a.prim == b.prim && (a.t - b.t).abs() <= T_TOL * a.t.abs().max(1.0),
         _ => false,
     }
+}
+
+/// Asserts that `t` answers `r` as brute force did (`want`): the same
+/// closest hit ([`same_hit`]) and an any hit exactly where there is one.
+pub fn assert_like_brute(t: &Tracer, r: &Ray, want: Option<Hit>, what: &str) {
+    let got = t.closest_hit(r).unwrap();
+    assert!(
+        same_hit(got, want),
+        "{what}: {r:?}: {got:?}, brute force {want:?}"
+    );
+    assert_eq!(
+        t.any_hit(r).unwrap(),
+        want.is_some(),
+        "{what}: any hit of {r:?}"
+    );
 }
 
 /// Ray families, each aimed at a way floating point or the structure can go wrong.
