@@ -117,7 +117,9 @@ struct Params {
     float up[3];
     float background[3];
     float pixel[2];
-}; // 192 bytes
+    float reach;
+    uint pad_;
+}; // 200 bytes
 
 struct Push {
     uint64_t params;

@@ -549,6 +549,14 @@ vec3 to_local_vector(Placed pl, vec3 d) {
     return r;
 }
 
+// Placed::carries_exactly: the identity.
+bool carries_exactly(Placed pl) {
+    for (int k = 0; k < 12; k++) {
+        if (pl.to_local[k] != ((k % 5 == 0) ? 1.0 : 0.0)) return false;
+    }
+    return true;
+}
+
 bool finite3(vec3 v) { return !any(isinf(v)) && !any(isnan(v)); }
 bool finite3d(dvec3 v) { return !any(isinf(v)) && !any(isnan(v)); }
 
@@ -561,7 +569,7 @@ bool local_ray(uint i, AssetRecord A, vec3 origin, vec3 dir, float tmin, float t
     lr.tmax = tmax;
     lr.shift = 0.0lf;
     lr.scale = 1.0lf;
-    if (finite3(lr.o) && finite3(lr.d) && lr.d != vec3(0.0)) return true;
+    if (finite3(lr.o) && finite3(lr.d) && lr.d != vec3(0.0) && (max3(abs(origin)) <= P.reach || carries_exactly(pl))) return true;
     dvec3 o = dvec3(origin), d = dvec3(dir), od, dd;
     for (int k = 0; k < 3; k++) {
         precise double ok = double(pl.to_local[4 * k]) * o.x + double(pl.to_local[4 * k + 1]) * o.y

@@ -331,6 +331,61 @@ fn gpu_ray_queries_match_the_cpu() {
     }
 }
 
+/// Far, sheared instances (`common::far_sheared_scene`) and rays from up to
+/// 10⁷ away, most of them beyond the world's reach (`World::reach`), where
+/// the kernel must carry them into an instance's frame in f64 as the CPU
+/// does: the same closest hits, bit for bit, and exact any hits.
+#[test]
+fn gpu_carries_far_rays_into_far_sheared_instances_as_the_cpu_does() {
+    let Some(mut dev) = device() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = common::Rng(9);
+    let (mut rays_in_all, mut beyond, mut hit_count) = (0, 0, 0);
+    for case in 0..12 {
+        let (path, corners) = common::far_sheared_scene(dir.path(), &mut rng);
+        let scene = load_sized(&path, 8, 8);
+        let world = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let boxes = world.tlas.instance_boxes();
+        let rays: Vec<RayRecord> = (0..200)
+            .map(|_| {
+                let (o, d) = common::far_ray(&mut rng, &boxes, &corners);
+                RayRecord {
+                    origin: o.into(),
+                    tmin: 0.0,
+                    dir: d.into(),
+                    tmax: f32::INFINITY,
+                }
+            })
+            .collect();
+        rays_in_all += rays.len();
+        beyond += (rays.iter())
+            .filter(|r| Vec3::from(r.origin).abs().max_element() > world.reach())
+            .count();
+        let mut g = GpuScene::new(dev, &world).unwrap();
+        let (hits, _) = g.trace(&rays, None).unwrap();
+        let (any, _) = g.trace(&rays, Some(Shadow::Exact)).unwrap();
+        for ((r, h), a) in rays.iter().zip(&hits).zip(&any) {
+            let cpu = cpu_closest(&world, r);
+            hit_count += (cpu.instance != NO_HIT) as usize;
+            assert_eq!(cpu, *h, "scene {case}: closest hit of {r:?}");
+            let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+            let b = world.occluded(o, d, r.tmin, r.tmax, Shadow::Exact).unwrap();
+            assert_eq!(a.instance, b as u32, "scene {case}: any hit of {r:?}");
+        }
+        assert_no_messages(&g);
+        dev = g.into_device();
+    }
+    eprintln!("far sheared instances: {rays_in_all} rays, {beyond} beyond reach, {hit_count} hit");
+    assert!(
+        beyond >= 100,
+        "only {beyond} of {rays_in_all} rays beyond reach"
+    );
+    assert!(
+        hit_count > rays_in_all / 5,
+        "only {hit_count} of {rays_in_all} rays hit"
+    );
+}
+
 /// The CPU traversal tests' ray suite (tests/traversal.rs) against single
 /// assets, on the GPU: the same closest hits, bit for bit, and any-hit
 /// answers, on real meshes at extreme scales and offsets.

@@ -1084,6 +1084,81 @@ fn a_hit_beyond_f32_max_is_no_hit() {
     }
 }
 
+/// Instances 10⁶ from the world's origin under scales of 10³–10⁵ with
+/// shears up to 100 times the scale, and rays from beside them to 10⁷ away,
+/// most aimed within 30 of a corner: local mode (the top level, then each
+/// line space) gives brute force's hits. The f32 carry into an instance's
+/// frame can move such a ray by more than its box's rounding; before the
+/// top level's boxes were padded for it (`Placed::carry_box`), 26 of
+/// 300,000 rays lost a hit that an f64 test of the carried ray confirms.
+/// Where the two differ, brute force's hit must be its own triangle
+/// test's rounding (its origin lies 10⁶ root sizes away): an f64 test of
+/// the ray carried in f32 misses that triangle or meets it within 10⁻⁶ of
+/// an edge.
+#[test]
+fn far_sheared_instances_keep_the_hits_of_brute_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = Rng(5);
+    let (mut rays, mut hits, mut differ) = (0, 0, 0);
+    let mut failures = Vec::new();
+    for case in 0..300 {
+        let (path, corners) = far_sheared_scene(dir.path(), &mut rng);
+        let scene = Scene::load(&path, &load_opts(), &mut |_| {}).unwrap();
+        let local = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+        let brute = World::new(&scene, Mode::Brute, TlasKind::Bvh, 0.0, None).unwrap();
+        let boxes = local.tlas.instance_boxes();
+        for _ in 0..300 {
+            let (o, d) = far_ray(&mut rng, &boxes, &corners);
+            rays += 1;
+            let want = brute.closest_hit(o, d, 0.0, f32::INFINITY).unwrap();
+            let got = local.closest_hit(o, d, 0.0, f32::INFINITY).unwrap();
+            hits += u64::from(want.is_some());
+            let same = match (got, want) {
+                (None, None) => true,
+                (Some(a), Some(b)) => (a.instance, a.prim) == (b.instance, b.prim) || a.t == b.t,
+                _ => false,
+            };
+            let blocked = |w: &World| w.occluded(o, d, 0.0, f32::INFINITY, Shadow::Exact).unwrap();
+            if same && blocked(&local) == blocked(&brute) {
+                continue;
+            }
+            differ += 1;
+            // Brute force's triangle, tested in f64 along the ray carried in f32.
+            let confirmed = want.is_some_and(|b| {
+                let i = b.instance as usize;
+                let t = local.placed[i].to_local;
+                let carry = |v: Vec3, w: f32| {
+                    Vec3::from_array(std::array::from_fn(|k| {
+                        t[k][0] * v.x + t[k][1] * v.y + t[k][2] * v.z + t[k][3] * w
+                    }))
+                };
+                let asset = &scene.assets[scene.instances[i].asset as usize].asset;
+                let tri = &asset.view().triangles[b.prim as usize];
+                mt64(tri, carry(o, 1.0).as_dvec3(), carry(d, 0.0).as_dvec3()).is_some_and(
+                    |(t, u, v)| {
+                        u > 1e-6
+                            && v > 1e-6
+                            && u + v < 1.0 - 1e-6
+                            && got.is_none_or(|g| f64::from(g.t) > t * (1.0 + 1e-6))
+                    },
+                )
+            });
+            if confirmed {
+                failures.push(format!(
+                    "scene {case}: o {o:?} d {d:?}: local {got:?}, brute force {want:?}"
+                ));
+            }
+        }
+    }
+    eprintln!(
+        "far sheared instances: {rays} rays, {hits} hit, {differ} answered unlike brute force, \
+         {} of them with a hit an f64 test confirms",
+        failures.len()
+    );
+    assert!(hits > rays / 5, "only {hits} of {rays} rays hit");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
 #[test]
 fn non_finite_rays_are_errors_never_panics() {
     let sphere = bake_mesh(&generate::icosphere(2), 4, 2);

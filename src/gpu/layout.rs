@@ -152,6 +152,10 @@ pub struct Params {
     pub up: [f32; 3],
     pub background: [f32; 3],
     pub pixel: [f32; 2],
+    /// [`crate::render::world::World::reach`]: rays from farther are
+    /// carried into an instance's frame in f64.
+    pub reach: f32,
+    pub _pad: u32,
 }
 
 /// The push constants of each dispatch.
@@ -309,6 +313,8 @@ fn records() -> Vec<Record> {
                 ("up", "float", 3, up),
                 ("background", "float", 3, background),
                 ("pixel", "float", 2, pixel),
+                ("reach", "float", 1, reach),
+                ("pad_", "uint", 1, _pad),
             ]
         ),
         rec!(

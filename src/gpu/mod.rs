@@ -94,6 +94,7 @@ pub struct GpuScene {
     frames: Frames,
     tlas_kind: u32,
     tlas_nodes: u32,
+    reach: f32,
     params: Buffer,
     outputs: Vec<Buffer>,
     /// Seconds spent uploading, since creation.
@@ -209,6 +210,7 @@ impl GpuScene {
             frames,
             tlas_kind: 0,
             tlas_nodes: 0,
+            reach: 0.0,
             params,
             outputs: Vec::new(),
             upload_seconds: 0.0,
@@ -234,6 +236,7 @@ impl GpuScene {
             TlasKind::List => TLAS_LIST,
         };
         self.tlas_nodes = world.tlas.nodes().len() as u32;
+        self.reach = world.reach();
     }
 
     /// Uploads the solid root shafts `world` has built (for
@@ -319,6 +322,7 @@ impl GpuScene {
             shadowed: outputs[2],
             tlas_kind: self.tlas_kind,
             tlas_nodes: self.tlas_nodes,
+            reach: self.reach,
             light_count: self.light_count,
             shadow_kind,
             shadow_level,

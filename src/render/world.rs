@@ -57,6 +57,10 @@ pub struct World<'a> {
     /// Per instance; a scene where nothing moves lends its own.
     pub placed: Cow<'a, [Placed]>,
     pub tlas: Tlas,
+    /// Rays whose origin's coordinates are at most this in magnitude are
+    /// carried into an instance's frame in f32: the top level's boxes are
+    /// padded for them.
+    reach: f32,
     frame: f64,
     global: Option<GlobalBake>,
     /// Solid root shafts per asset (global mode: of the global asset), built
@@ -101,14 +105,25 @@ pub fn check_frames(scene: &Scene, frames: u32) -> Result<()> {
     Ok(())
 }
 
-/// The world box of each of `placed` (index = instance).
-fn boxes(scene: &Scene, placed: &[Placed]) -> Vec<Aabb> {
-    scene
-        .instances
-        .iter()
-        .zip(placed)
+/// The top level's box of each of `placed` (index = instance) and the
+/// reach they are padded for (see [`Placed::carry_box`]): the largest
+/// coordinate of any instance's box or the eye, and 2⁻¹⁰ more for shadow
+/// rays spawned off a surface, which covers every camera and shadow ray (a
+/// ray from farther is carried in f64; see `World::local_ray`).
+fn boxes(scene: &Scene, placed: &[Placed]) -> (Vec<Aabb>, f32) {
+    let exact: Vec<Aabb> = (scene.instances.iter().zip(placed))
         .map(|(i, p)| p.world_box(&scene.assets[i.asset as usize].asset))
-        .collect()
+        .collect();
+    let far = |b: &Aabb| b.min.abs().max(b.max.abs()).max_element();
+    let reach = (1.0 + 1.0 / 1024.0)
+        * exact
+            .iter()
+            .map(far)
+            .fold(scene.camera.eye.abs().max_element(), f32::max);
+    let padded = (exact.into_iter().zip(placed))
+        .map(|(b, p)| p.carry_box(b, f64::from(reach)))
+        .collect();
+    (padded, reach)
 }
 
 /// Bakes every placed instance's triangles, in world space, into one line
@@ -194,10 +209,12 @@ impl<'a> World<'a> {
         } else {
             Cow::Owned(place(scene, frame)?)
         };
+        let (boxes, reach) = boxes(scene, &placed);
         Ok(World {
             mode,
             scene,
-            tlas: Tlas::build(tlas, &boxes(scene, &placed)),
+            tlas: Tlas::build(tlas, &boxes),
+            reach,
             placed,
             frame,
             global,
@@ -262,7 +279,9 @@ impl<'a> World<'a> {
     pub fn update(&mut self, frame: f64, global: Option<GlobalBake>) -> Result<()> {
         if !self.scene.is_static() {
             let placed = place(self.scene, frame)?;
-            self.tlas.refit(&boxes(self.scene, &placed));
+            let (boxes, reach) = boxes(self.scene, &placed);
+            self.tlas.refit(&boxes);
+            self.reach = reach;
             self.placed = Cow::Owned(placed);
         }
         self.frame = frame;
@@ -277,6 +296,19 @@ impl<'a> World<'a> {
 
     pub fn scene(&self) -> &'a Scene {
         self.scene
+    }
+
+    /// Rays whose origin's coordinates are at most this in magnitude are
+    /// carried into an instance's frame in f32 (the top level's boxes are
+    /// padded for them, see [`Placed::carry_box`]); others in f64.
+    pub fn reach(&self) -> f32 {
+        self.reach
+    }
+
+    /// Whether rays from `origin` are within [`World::reach`] (asked once
+    /// per ray, not per instance it visits).
+    fn near(&self, origin: Vec3) -> bool {
+        origin.abs().max_element() <= self.reach
     }
 
     /// The animation frame the world is placed at.
@@ -309,8 +341,11 @@ impl<'a> World<'a> {
     /// The world ray in instance `i`'s asset frame, or `None` when it cannot
     /// reach the asset's root box. Affine maps keep `t`, so the f32 transform
     /// serves as it is; only where it over- or underflows (a far origin, a
-    /// subnormal direction) is the ray carried over in f64, its direction
-    /// scaled by a power of two and its origin moved to the root box's entry.
+    /// subnormal direction) or the origin lies beyond the reach the top
+    /// level's boxes are padded for (`near` is false: see [`World::near`];
+    /// and the carry is not exact) is the ray carried over in f64, its
+    /// direction scaled by a power of two and its origin moved to the root
+    /// box's entry.
     fn local_ray(
         &self,
         i: usize,
@@ -318,10 +353,15 @@ impl<'a> World<'a> {
         dir: Vec3,
         tmin: f32,
         tmax: f32,
+        near: bool,
     ) -> Option<LocalRay> {
         let p = &self.placed[i];
         let ray = Ray::segment(p.point(origin), p.vector(dir), tmin, tmax);
-        if ray.origin.is_finite() && ray.dir.is_finite() && ray.dir != Vec3::ZERO {
+        if ray.origin.is_finite()
+            && ray.dir.is_finite()
+            && ray.dir != Vec3::ZERO
+            && (near || p.carries_exactly())
+        {
             return Some(LocalRay {
                 ray,
                 shift: 0.0,
@@ -437,9 +477,10 @@ impl<'a> World<'a> {
             }),
             Mode::Brute => {
                 let mut best: Option<SceneHit> = None;
+                let near = self.near(origin);
                 for i in 0..self.placed.len() {
                     let tmax = best.map_or(tmax, |b| b.t);
-                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax, near) else {
                         continue;
                     };
                     if let Some(h) = self.tracer(i, Accel::Brute).closest_hit(&l.ray)? {
@@ -451,27 +492,9 @@ impl<'a> World<'a> {
         }
     }
 
-    /// Instance `i`'s closest hit within `tmax`, kept in `best` if nearer
-    /// (ties: the lower instance).
-    fn visit_closest(
-        &self,
-        i: usize,
-        origin: Vec3,
-        dir: Vec3,
-        tmin: f32,
-        tmax: f32,
-        best: &mut Option<SceneHit>,
-    ) -> Result<(), RayError> {
-        if let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) {
-            if let Some(h) = self.tracer(i, Accel::LineSpace).closest_hit(&l.ray)? {
-                take(best, i, l.world(h));
-            }
-        }
-        Ok(())
-    }
-
     /// Local mode's closest hit over the instances `walk` offers (calling
-    /// its visitor with each and the current `tmax`, as the top level does).
+    /// its visitor with each and the current `tmax`, as the top level does);
+    /// ties go to the lower instance.
     fn closest_local(
         &self,
         origin: Vec3,
@@ -481,9 +504,15 @@ impl<'a> World<'a> {
     ) -> Result<Option<SceneHit>, RayError> {
         let mut best: Option<SceneHit> = None;
         let mut err = None;
+        let near = self.near(origin);
         walk(&mut |i, tmax| {
-            if let Err(e) = self.visit_closest(i as usize, origin, dir, tmin, tmax, &mut best) {
-                err = Some(e);
+            let i = i as usize;
+            if let Some(l) = self.local_ray(i, origin, dir, tmin, tmax, near) {
+                match self.tracer(i, Accel::LineSpace).closest_hit(&l.ray) {
+                    Ok(Some(h)) => take(&mut best, i, l.world(h)),
+                    Ok(None) => {}
+                    Err(e) => err = Some(e),
+                }
             }
             best.map_or(tmax, |b| b.t)
         });
@@ -537,6 +566,9 @@ impl<'a> World<'a> {
         }
         for (&o, &d) in origins.iter().zip(dirs) {
             Ray::segment(o, d, 0.0, f32::INFINITY).check().ok()?;
+            if !self.near(o) {
+                return None;
+            }
         }
         // A pixel with one item visits it untested (entry −∞), as
         // `tlas::closest_in` does; the others visit the boxes they enter,
@@ -585,7 +617,7 @@ impl<'a> World<'a> {
             let i = items[n].a as usize;
             let mut rays = [Ray::new(Vec3::ZERO, Vec3::X); PACKET];
             for j in 0..PACKET {
-                let l = self.local_ray(i, origins[j], dirs[j], 0.0, tmax(&best[j]))?;
+                let l = self.local_ray(i, origins[j], dirs[j], 0.0, tmax(&best[j]), true)?;
                 if l.shift != 0.0 || l.scale != 1.0 {
                     return None;
                 }
@@ -650,9 +682,10 @@ impl<'a> World<'a> {
         shadow: Shadow,
     ) -> Result<bool, RayError> {
         let mut err = None;
+        let near = self.near(origin);
         let hit = tlas.any(origin, dir, tmin, tmax, |j| {
             let i = ids.map_or(j, |ids| ids[j as usize]) as usize;
-            let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+            let Some(l) = self.local_ray(i, origin, dir, tmin, tmax, near) else {
                 return false;
             };
             match self.tracer(i, Accel::LineSpace).occluded(&l.ray, shadow) {
@@ -684,8 +717,9 @@ impl<'a> World<'a> {
             }
             Mode::Local => self.occluded_local(&self.tlas, None, origin, dir, tmin, tmax, shadow),
             Mode::Brute => {
+                let near = self.near(origin);
                 for i in 0..self.placed.len() {
-                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax) else {
+                    let Some(l) = self.local_ray(i, origin, dir, tmin, tmax, near) else {
                         continue;
                     };
                     if self.tracer(i, Accel::Brute).any_hit(&l.ray)? {

@@ -85,6 +85,57 @@ impl Placed {
         bounds
     }
 
+    /// `b` (this instance's [`Placed::world_box`]) widened by how far the
+    /// f32 carry ([`Placed::point`], [`Placed::vector`]) can move a ray
+    /// whose origin's coordinates are at most `reach` in magnitude, where
+    /// it meets the instance. The top level tests the world ray and the
+    /// asset is traced with the carried one; without this margin a ray from
+    /// far away through a sheared or scaled instance far from the origin
+    /// could hit in the asset's frame (as brute force finds) while its
+    /// world ray missed the box.
+    ///
+    /// The bound, in the ∞-norm with `M` = asset → world and `R`, `r` the
+    /// carry's matrix and translation: the origin's rounding is at most
+    /// γ₃·(|R||o| + |r|) in the asset's frame and the direction's
+    /// γ₂·|R||d|, which at the hit (`t·|d| ≤ |o| + |b|`) moves the world
+    /// point by at most γ₃·(κ·(2|o| + |b|) + τ), κ = ‖|M||R|‖,
+    /// τ = ‖|M||r|‖; taken here with 2ε for γ₃ = 3u/(1 − 3u) ≈ 1.5ε (the
+    /// slab test's own rounding is the top level's `WIDEN`; an f64 carry's
+    /// rounding is far below the `|b|` term).
+    pub fn carry_box(&self, b: Aabb, reach: f64) -> Aabb {
+        if self.carries_exactly() {
+            return b;
+        }
+        let m = self.to_world().matrix3;
+        let r = &self.to_local;
+        let (mut kappa, mut tau) = (0f64, 0f64);
+        for i in 0..3 {
+            let row = DVec3::new(m.x_axis[i], m.y_axis[i], m.z_axis[i]).abs();
+            let norm = |k: usize| (0..3).map(|j| f64::from(r[k][j]).abs()).sum::<f64>();
+            kappa = kappa.max(row.dot(DVec3::new(norm(0), norm(1), norm(2))));
+            tau = tau.max(row.dot(DVec3::from_array(
+                [0, 1, 2].map(|k| f64::from(r[k][3]).abs()),
+            )));
+        }
+        let size = f64::from(b.min.abs().max(b.max.abs()).max_element());
+        let pad = (2.0 * f64::from(f32::EPSILON) * (kappa * (2.0 * reach + size) + tau)) as f32;
+        Aabb {
+            min: b.min - Vec3::splat(pad),
+            max: b.max + Vec3::splat(pad),
+        }
+    }
+
+    /// Whether the f32 carry is exact at any distance: the identity (an
+    /// asset placed as it was baked, as `lsrender rays ASSET.lsb` places it).
+    pub fn carries_exactly(&self) -> bool {
+        self.to_local
+            == [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ]
+    }
+
     pub(crate) fn point(&self, p: Vec3) -> Vec3 {
         let r = &self.to_local;
         Vec3::from_array(std::array::from_fn(|k| {

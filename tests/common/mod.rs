@@ -2,12 +2,13 @@
 //! memory, a small deterministic RNG and the hit comparison.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use glam::Vec3;
+use glam::{DAffine3, DVec3, Vec3};
 use linespace::bake::{self, Params};
 use linespace::format::Asset;
 use linespace::mesh::{self, TriMesh};
+use linespace::tlas::Aabb;
 use linespace::trace::{Hit, Ray, Shadow, Tracer};
 
 /// Whether a missing requirement may be skipped: not under CI, where it is
@@ -472,4 +473,85 @@ pub fn unit_cube() -> TriMesh {
         positions: p.to_vec(),
         triangles: t.to_vec(),
     }
+}
+
+/// A scene of one to three unit cubes and tetrahedra (meshes written to
+/// `dir` too) placed 10⁶ from the world's origin under scales of 10³–10⁵
+/// with shears up to 100 times the scale, and the world positions of the
+/// unit cube's corners under each placement: where the f32 carry into an
+/// instance's frame is coarsest against its box.
+pub fn far_sheared_scene(dir: &Path, rng: &mut Rng) -> (PathBuf, Vec<DVec3>) {
+    let tet = TriMesh {
+        positions: vec![[0., 0., 0.], [1., 0., 0.], [0., 1., 0.], [0., 0., 1.]],
+        triangles: vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+    };
+    for (name, m) in [("cube", unit_cube()), ("tet", tet)] {
+        let path = dir.join(format!("{name}.obj"));
+        if !path.exists() {
+            std::fs::write(path, linespace::mesh::generate::to_obj(&m)).unwrap();
+        }
+    }
+    let mut r = |lo: f64, hi: f64| lo + (hi - lo) * f64::from(rng.f32());
+    let mut corners = Vec::new();
+    let mut instances = String::new();
+    for _ in 0..1 + (r(0.0, 3.0) as usize) {
+        let s = 10f64.powf(r(3.0, 5.0));
+        let m: [[f64; 4]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| match j {
+                3 => 1e6 * r(-1.0, 1.0),
+                _ if i == j => s * r(0.5, 2.0),
+                _ => s * r(-1.0, 1.0) * 10f64.powf(r(0.0, 2.0)),
+            })
+        });
+        let mesh = ["cube", "tet"][(r(0.0, 2.0) as usize).min(1)];
+        let row = |i: usize| format!("({}, {}, {}, {})", m[i][0], m[i][1], m[i][2], m[i][3]);
+        instances += &format!(
+            "(mesh: \"{mesh}\", transform: (matrix: ({}, {}, {}, (0, 0, 0, 1)))),",
+            row(0),
+            row(1),
+            row(2)
+        );
+        let a = DAffine3::from_cols_array_2d(&std::array::from_fn(|j| {
+            std::array::from_fn(|i| m[i][j])
+        }));
+        corners.extend((0..8).map(|k| {
+            a.transform_point3(DVec3::new(
+                (k & 1) as f64,
+                (k >> 1 & 1) as f64,
+                (k >> 2) as f64,
+            ))
+        }));
+    }
+    let path = dir.join("far.ron");
+    std::fs::write(
+        &path,
+        format!(
+            r#"Scene(
+    camera: (eye: (0, 2, 9), target: (0, 0, 0), width: 8, height: 8),
+    meshes: {{ "cube": (path: "cube.obj", n: 4, depth: 2), "tet": (path: "tet.obj", n: 3, depth: 2) }},
+    instances: [{instances}],
+)"#
+        ),
+    )
+    .unwrap();
+    (path, corners)
+}
+
+/// A world ray (origin, direction) for [`far_sheared_scene`]: from beside
+/// the target to 10⁷ away, with a length of 10⁻³..10³, aimed at a point of
+/// one of `boxes` or, three times in four, within 30 of one of `corners`.
+pub fn far_ray(rng: &mut Rng, boxes: &[Aabb], corners: &[DVec3]) -> (Vec3, Vec3) {
+    let mut r = |lo: f64, hi: f64| lo + (hi - lo) * f64::from(rng.f32());
+    let target = if r(0.0, 4.0) < 1.0 {
+        let b = boxes[(r(0.0, boxes.len() as f64) as usize).min(boxes.len() - 1)];
+        let (lo, hi) = (b.min.as_dvec3(), b.max.as_dvec3());
+        lo + (hi - lo) * DVec3::new(r(0.0, 1.0), r(0.0, 1.0), r(0.0, 1.0))
+    } else {
+        let c = corners[(r(0.0, corners.len() as f64) as usize).min(corners.len() - 1)];
+        c + DVec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)) * 10f64.powf(r(-3.0, 1.5))
+    };
+    let away = DVec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)).normalize_or(DVec3::X);
+    let o = target + away * 10f64.powf(r(0.0, 7.0));
+    let d = (target - o).normalize() * 10f64.powf(r(-3.0, 3.0));
+    (o.as_vec3(), d.as_vec3())
 }
