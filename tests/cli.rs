@@ -483,6 +483,92 @@ fn scene_rays_agree_across_accels() {
     }
 }
 
+/// Options that would change nothing are refused, not ignored: a scene's
+/// for an asset, the top level's without `--accel local`, the global line
+/// space's without `--accel global`; where they apply they are taken.
+#[test]
+fn options_that_do_not_apply_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let asset = dir.path().join("knot.lsb");
+    let asset = asset.to_str().unwrap();
+    assert!(run(LSBAKE, &[KNOT, "-o", asset, "-q"], "").status.success());
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
+    let cache = dir.path().to_str().unwrap();
+    let ray = "0 0.5 9 0 0 -1\n";
+    for (args, error) in [
+        (
+            vec!["rays", asset, "--tlas", "list"],
+            "--tlas applies to scenes; ",
+        ),
+        (
+            vec!["rays", asset, "--cache-dir", cache],
+            "--cache-dir applies to scenes; ",
+        ),
+        (
+            vec!["rays", asset, "--global-n", "4"],
+            "--global-n applies to scenes; ",
+        ),
+        (
+            vec!["rays", scene, "--cache-dir", cache, "--global-depth", "2"],
+            "--global-depth applies to --accel global only",
+        ),
+        (
+            vec![
+                "rays",
+                scene,
+                "--cache-dir",
+                cache,
+                "--accel",
+                "brute",
+                "--tlas",
+                "list",
+            ],
+            "--tlas applies to --accel local only",
+        ),
+        (
+            vec![
+                scene,
+                "--cache-dir",
+                cache,
+                "--no-output",
+                "--global-n",
+                "4",
+            ],
+            "--global-n applies to --accel global only",
+        ),
+    ] {
+        let o = run(LSRENDER, &args, ray);
+        assert!(!o.status.success(), "{args:?} must be refused");
+        assert!(
+            text(&o.stderr).contains(error),
+            "{args:?}: {}",
+            text(&o.stderr)
+        );
+        assert!(
+            o.stdout.is_empty(),
+            "{args:?} answered: {}",
+            text(&o.stdout)
+        );
+    }
+    for args in [
+        vec!["rays", scene, "--cache-dir", cache, "--tlas", "list"],
+        vec![
+            "rays",
+            scene,
+            "--cache-dir",
+            cache,
+            "--accel",
+            "global",
+            "--global-n",
+            "4",
+        ],
+    ] {
+        let o = run(LSRENDER, &args, ray);
+        assert!(o.status.success(), "{args:?}: {}", text(&o.stderr));
+        assert_eq!(text(&o.stdout).lines().count(), 1, "{args:?}");
+    }
+}
+
 /// `--backend vulkan` without a usable device fails with exit status 3;
 /// `--backend auto` says so and renders on the CPU.
 #[test]

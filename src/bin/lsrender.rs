@@ -122,10 +122,11 @@ struct SceneArgs {
     /// the user cache directory where that folder is read-only).
     #[arg(long)]
     cache_dir: Option<PathBuf>,
-    /// Top-level structure over the instances: a BVH refitted per frame, or the
-    /// thesis's list of boxes sorted by distance.
-    #[arg(long, value_enum, default_value_t = TlasArg::Bvh)]
-    tlas: TlasArg,
+    /// Top-level structure over the instances (--accel local): a BVH refitted
+    /// per frame (the default), or the thesis's list of boxes sorted by
+    /// distance.
+    #[arg(long, value_enum)]
+    tlas: Option<TlasArg>,
     /// Where rays are traced: the CPU, the Vulkan compute backend (exit status
     /// 3 when no Vulkan device can run it), or a Vulkan GPU where there is
     /// one, else the CPU (saying why; a CPU Vulkan driver such as lavapipe
@@ -134,12 +135,12 @@ struct SceneArgs {
     /// `LINESPACE_VK_DEVICE=NAME` picks a device by name.
     #[arg(long, value_enum, default_value_t = BackendArg::Cpu)]
     backend: BackendArg,
-    /// n of the global line space (--accel global).
-    #[arg(long, default_value_t = 6)]
-    global_n: u32,
-    /// Depth of the global line space (--accel global).
-    #[arg(long, default_value_t = 3)]
-    global_depth: u32,
+    /// n of the global line space (--accel global; default 6).
+    #[arg(long)]
+    global_n: Option<u32>,
+    /// Depth of the global line space (--accel global; default 3).
+    #[arg(long)]
+    global_depth: Option<u32>,
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -331,8 +332,8 @@ fn load_scene(path: &Path, args: &SceneArgs, quiet: bool) -> Result<Scene> {
 
 fn global_params(a: &SceneArgs) -> Params {
     Params {
-        n: a.global_n,
-        depth: a.global_depth,
+        n: a.global_n.unwrap_or(6),
+        depth: a.global_depth.unwrap_or(3),
     }
 }
 
@@ -386,6 +387,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     }
     let t_init = Instant::now();
     let mode = mode(a.accel)?;
+    a.scene_args.check_applies(a.accel, None)?;
     // Destinations given on the command line that cannot be written fail
     // before the scene's meshes are baked; the scene's own output once it
     // is known. The frames' images are written later, so only probed (the
@@ -474,7 +476,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         }
     }
     let t = Instant::now();
-    let mut world = World::new(&scene, mode, tlas_kind(a.scene_args.tlas), 0.0, global)?;
+    let mut world = World::new(&scene, mode, a.scene_args.tlas_kind(), 0.0, global)?;
     let tlas_s = t.elapsed().as_secs_f64();
     let solid_s = world.prepare(a.shadows);
     let t = Instant::now();
@@ -771,7 +773,38 @@ fn summary(s: &serde_json::Value, output: &Path, frames: u32, no_output: bool) -
 
 impl SceneArgs {
     fn tlas_kind(&self) -> TlasKind {
-        tlas_kind(self.tlas)
+        tlas_kind(self.tlas.unwrap_or(TlasArg::Bvh))
+    }
+
+    /// Refuses the options given that would change nothing: those of scenes
+    /// for a single asset (`asset` names it), the top level's for another
+    /// accel than `local`, the global line space's for another than
+    /// `global`.
+    fn check_applies(&self, accel: AccelArg, asset: Option<&Path>) -> Result<()> {
+        let given = [
+            ("--cache-dir", self.cache_dir.is_some(), None),
+            ("--tlas", self.tlas.is_some(), Some(AccelArg::Local)),
+            (
+                "--global-n",
+                self.global_n.is_some(),
+                Some(AccelArg::Global),
+            ),
+            (
+                "--global-depth",
+                self.global_depth.is_some(),
+                Some(AccelArg::Global),
+            ),
+        ];
+        for (name, _, only) in given.into_iter().filter(|g| g.1) {
+            if let Some(asset) = asset {
+                bail!("{name} applies to scenes; {} is an asset", asset.display());
+            }
+            if let Some(only) = only.filter(|&o| o != accel) {
+                let only = only.to_possible_value().expect("no variant is skipped");
+                bail!("{name} applies to --accel {} only", only.get_name());
+            }
+        }
+        Ok(())
     }
 }
 
@@ -788,6 +821,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
             target.display()
         );
     }
+    args.check_applies(accel, (!is_scene).then_some(target))?;
     if !is_scene && frame != 0.0 {
         bail!(
             "--frame applies to scenes; {} is an asset",
