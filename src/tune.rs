@@ -171,9 +171,18 @@ pub fn tune(
         baked.push(asset);
     }
     let Some(first) = baked.first() else {
-        let why: Vec<String> = skipped
-            .iter()
-            .map(|s| format!("n {}, d {}: {}", s.params.n, s.params.depth, s.reason))
+        // Candidates refused for the same reason (most often the mesh's
+        // own) are named together, the reason once.
+        let mut why: Vec<(String, Vec<String>)> = Vec::new();
+        for s in &skipped {
+            let name = format!("{},{}", s.params.n, s.params.depth);
+            match why.iter_mut().find(|(r, _)| *r == s.reason) {
+                Some((_, names)) => names.push(name),
+                None => why.push((s.reason.clone(), vec![name])),
+            }
+        }
+        let why: Vec<String> = (why.iter())
+            .map(|(reason, names)| format!("n,d {}: {reason}", names.join(" ")))
             .collect();
         return Err(TuneError::NothingBaked(why.join("; ")));
     };

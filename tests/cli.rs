@@ -228,7 +228,7 @@ fn tune_ranks_candidates_on_the_same_rays() {
     };
     refused(
         &["tune", KNOT, "-c", "16,5", "-q"],
-        &["no candidate could be baked", "n 16, d 5"],
+        &["no candidate could be baked: n,d 16,5: "],
     );
     let rays = tmp.path().join("rays.txt");
     let r = rays.to_str().unwrap();
@@ -284,12 +284,33 @@ fn tune_ranks_candidates_on_the_same_rays() {
         &["tune", KNOT, "--rays", r, "-c", "4,2", "-q", "--json"],
     );
     assert_eq!(v["tuning"]["probe"]["camera_rays"], 2, "{v}");
+    // Rays that all miss still rank, with a warning saying so.
+    std::fs::write(&rays, "0 0 50 0 0 1\n0 30 0 1 0 0\n").unwrap();
+    let o = run(LSBAKE, &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"], "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("warning: none of the 2 camera rays from")
+            && text(&o.stderr).contains("rays that miss"),
+        "{}",
+        text(&o.stderr)
+    );
     std::fs::write(&rays, "0 0 5 0 0 -1\n\n0 0 5 0 0 0\n").unwrap();
     refused(
         &["tune", KNOT, "--rays", r, "-c", "4,2", "-q"],
         &["rays.txt:3: ray direction is zero"],
     );
     refused(&["tune", KNOT, "-c", "4;2"], &["expected N,D"]);
+    // The same reason for every candidate is given once.
+    let degenerate = tmp.path().join("flat.obj");
+    std::fs::write(&degenerate, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();
+    let o = run(LSBAKE, &["tune", degenerate.to_str().unwrap(), "-q"], "");
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success()
+            && err.contains("n,d 4,3 5,3 6,3 7,3 8,2 10,2 12,2: the mesh has no usable triangle")
+            && err.matches("no usable triangle").count() == 1,
+        "{err}"
+    );
 }
 
 #[test]

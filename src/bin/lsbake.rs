@@ -185,6 +185,23 @@ fn run_tune(a: TuneArgs) -> Result<String> {
         (e, _) => anyhow::Error::new(e).context(format!("tuning {}", a.mesh.display())),
     })?;
     bar.finish_and_clear();
+    // Every candidate traces exactly, so all have the same hits.
+    if r.trials.first().is_some_and(|t| t.camera_hits == 0) {
+        eprintln!(
+            "lsbake: warning: none of the {} camera rays{} hits {}: the ranking times rays that \
+             miss, and there are no shadow rays{}",
+            r.probe.camera_rays,
+            a.rays
+                .as_ref()
+                .map_or(String::new(), |f| format!(" from {}", f.display())),
+            a.mesh.display(),
+            if a.rays.is_some() {
+                " (rays are in the mesh's coordinates)"
+            } else {
+                ""
+            }
+        );
+    }
     if a.json {
         let v = serde_json::json!({ "mesh": a.mesh, "tuning": r });
         return Ok(serde_json::to_string_pretty(&v)? + "\n");
