@@ -313,6 +313,27 @@ fn tune_ranks_candidates_on_the_same_rays() {
     );
 }
 
+/// A mistyped subcommand is called one (usage error, status 2), not a
+/// mesh of an unsupported format or a positional argument clashing with a
+/// subcommand.
+#[test]
+fn mistyped_subcommands_are_named() {
+    for (tool, args, list) in [
+        (LSBAKE, &["verfy"][..], "(info, verify, tune)"),
+        (LSBAKE, &["infoo", "x.lsb"][..], "(info, verify, tune)"),
+        (LSRENDER, &["rayz", "scene.ron"][..], "(rays)"),
+    ] {
+        let o = run(tool, args, "");
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let want = format!("`{}` is neither a subcommand {list} nor a file", args[0]);
+        assert!(
+            text(&o.stderr).contains(&want),
+            "{args:?}: {}",
+            text(&o.stderr)
+        );
+    }
+}
+
 #[test]
 fn bad_input_gives_clear_errors_and_no_output_file() {
     let dir = tempfile::tempdir().unwrap();

@@ -250,6 +250,26 @@ fn errors_name_file_and_line() {
     std::fs::write(&cut, &glb[..40]).unwrap();
     let hash = linespace::bake::source_hash(&cut).unwrap_err().to_string();
     assert_contains(&hash, &["cut.glb:", "JSON chunk runs past the end"]);
+    // Loading it says what is cut off, wherever the cut is.
+    for (end, why) in [
+        (10, "truncated GLB: 10 bytes, less than its 12-byte header"),
+        (40, "truncated GLB: its header gives"),
+        (glb.len() - 4, "truncated GLB: its header gives"),
+    ] {
+        std::fs::write(&cut, &glb[..end]).unwrap();
+        assert_contains(&error_text(&cut), &["cut.glb:", why]);
+    }
+    let mut short = glb.clone();
+    let bin_at = 12 + 8 + u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    short[bin_at..bin_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&cut, &short).unwrap();
+    assert_contains(
+        &error_text(&cut),
+        &[
+            "cut.glb:",
+            &format!("the chunk at byte {bin_at} gives 4294967295 bytes, past"),
+        ],
+    );
     // Only a primitive of lines: no triangles, and it says why.
     assert_contains(
         &error_text(&fixture("lines.gltf")),

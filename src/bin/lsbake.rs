@@ -54,6 +54,7 @@ struct BakeArgs {
 enum Command {
     /// Print an asset's header and sizes.
     Info {
+        /// The baked asset (.lsb).
         file: PathBuf,
         /// Print as JSON.
         #[arg(long)]
@@ -62,7 +63,10 @@ enum Command {
     /// Check an asset completely: checksum, every line-space bit, every leaf,
     /// and the tree rebuilt from the file's triangles (as much time and
     /// memory as the bake's tree phase).
-    Verify { file: PathBuf },
+    Verify {
+        /// The baked asset (.lsb).
+        file: PathBuf,
+    },
     /// Bake a mesh at several n, d and trace the same rays through each
     /// (closest hits from six views, shadow rays from their hits; one thread,
     /// interleaved rounds): which setting is fastest for this mesh. The
@@ -117,6 +121,7 @@ fn parse_params(s: &str) -> Result<Params, String> {
 }
 
 fn main() -> ExitCode {
+    cli::refuse_unknown_first_word("lsbake", &["info", "verify", "tune"]);
     let cli = Cli::parse();
     clean_up_on_interrupt();
     let result = match cli.command {

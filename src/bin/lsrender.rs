@@ -270,6 +270,7 @@ fn parse_shadow(s: &str) -> Result<Shadow, String> {
 }
 
 fn main() -> ExitCode {
+    cli::refuse_unknown_first_word("lsrender", &["rays"]);
     let cli = Cli::parse();
     clean_up_on_interrupt();
     let result = match cli.command {

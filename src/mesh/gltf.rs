@@ -68,6 +68,46 @@ pub fn external_buffers(path: &Path) -> Result<Vec<Vec<u8>>, MeshError> {
         .collect())
 }
 
+/// What is cut off in a binary glTF (`glTF` magic) shorter than its header
+/// or a chunk says, where the gltf crate says only that it "could not
+/// completely read the object"; `None` for text glTF and whole files.
+fn glb_truncation(bytes: &[u8]) -> Option<String> {
+    if !bytes.starts_with(b"glTF") {
+        return None;
+    }
+    let word = |at: usize| {
+        let b = bytes.get(at..at + 4)?;
+        Some(u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+    };
+    let len = bytes.len();
+    let Some(total) = word(8) else {
+        return Some(format!(
+            "truncated GLB: {len} bytes, less than its 12-byte header"
+        ));
+    };
+    if total > len {
+        return Some(format!(
+            "truncated GLB: its header gives {total} bytes, the file has {len}"
+        ));
+    }
+    let mut at = 12;
+    while at < total {
+        let (Some(size), Some(_)) = (word(at), word(at + 4)) else {
+            return Some(format!(
+                "truncated GLB: a chunk header at byte {at} is cut off"
+            ));
+        };
+        let end = at.saturating_add(8).saturating_add(size);
+        if end > total {
+            return Some(format!(
+                "truncated GLB: the chunk at byte {at} gives {size} bytes, past the file's end at {total}"
+            ));
+        }
+        at = end;
+    }
+    None
+}
+
 /// Reads and validates a glTF file and its buffers. Every error names `path`.
 pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
     // Read the file here so that every error from the gltf crate is about content.
@@ -78,6 +118,9 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
         let e = e.strip_prefix("invalid glTF: ").unwrap_or(&e);
         MeshError::parse(path, None, format!("invalid glTF: {e}"))
     };
+    if let Some(e) = glb_truncation(&bytes) {
+        return Err(MeshError::parse(path, None, e));
+    }
     let Gltf { document, blob } = Gltf::from_slice_without_validation(&bytes).map_err(invalid)?;
     // gltf-json's validation indexes POSITION accessors unchecked (a panic on bad
     // input), so attribute accessor indices are checked before validating.

@@ -73,3 +73,29 @@ pub fn clean_up_on_interrupt() {
         std::process::exit(130);
     });
 }
+
+/// Exits (status 2, as for any usage error) where the first argument is
+/// neither an option, one of `subcommands`, an existing path nor a name
+/// with an extension: a mistyped subcommand, which clap would otherwise
+/// report as a positional argument clashing with a subcommand, or the tool
+/// as a file of an unsupported format.
+pub fn refuse_unknown_first_word(tool: &str, subcommands: &[&str]) {
+    let Some(first) = std::env::args_os().nth(1) else {
+        return;
+    };
+    let path = std::path::Path::new(&first);
+    let word = first.to_string_lossy();
+    if word.starts_with('-')
+        || subcommands.contains(&&*word)
+        || word == "help"
+        || path.extension().is_some()
+        || path.exists()
+    {
+        return;
+    }
+    eprintln!(
+        "{tool}: error: `{word}` is neither a subcommand ({}) nor a file; see `{tool} --help`",
+        subcommands.join(", ")
+    );
+    std::process::exit(2);
+}
