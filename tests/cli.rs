@@ -313,6 +313,43 @@ fn tune_ranks_candidates_on_the_same_rays() {
     );
 }
 
+/// A scene whose source mesh has triangles with NaN coordinates renders
+/// without them and says so when it bakes the mesh (not again when the bake
+/// is reused).
+#[test]
+fn scenes_warn_of_non_finite_triangles_they_bake() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("nan.obj");
+    std::fs::write(
+        &mesh,
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 2 3 4\n",
+    )
+    .unwrap();
+    let scene = dir.path().join("nan.ron");
+    std::fs::write(
+        &scene,
+        r#"Scene(camera: (eye: (0.3, 0.3, 3), target: (0.3, 0.3, 0), width: 8, height: 8),
+    meshes: { "m": (path: "nan.obj", n: 2, depth: 1) }, instances: [(mesh: "m")])"#,
+    )
+    .unwrap();
+    let args = [scene.to_str().unwrap(), "--no-output", "-q"];
+    let o = run(LSRENDER, &args, "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains(
+            "nan.obj: 2 of 3 triangles have a NaN or infinite coordinate and were left out"
+        ),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = run(LSRENDER, &args, "");
+    assert!(
+        o.status.success() && o.stderr.is_empty(),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
 /// A mistyped subcommand is called one (usage error, status 2), not a
 /// mesh of an unsupported format or a positional argument clashing with a
 /// subcommand.

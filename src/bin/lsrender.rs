@@ -328,6 +328,19 @@ fn load_scene(path: &Path, args: &SceneArgs, quiet: bool) -> Result<Scene> {
         &mut |msg| bar.set_message(msg.to_string()),
     )?;
     bar.finish_and_clear();
+    for a in scene
+        .assets
+        .iter()
+        .filter(|a| a.origin.dropped_nonfinite > 0)
+    {
+        eprintln!(
+            "lsrender: warning: {}: {} of {} triangles have a NaN or infinite coordinate and were \
+             left out of its bake",
+            a.origin.source.display(),
+            a.origin.dropped_nonfinite,
+            a.asset.view().triangles.len()
+        );
+    }
     Ok(scene)
 }
 

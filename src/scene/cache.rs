@@ -29,6 +29,9 @@ pub struct Origin {
     pub check_seconds: f64,
     /// Seconds to map and validate the file.
     pub open_seconds: f64,
+    /// Source triangles with a NaN or infinite coordinate, left out of a
+    /// bake made now (0 where a valid bake existed: that bake said so).
+    pub dropped_nonfinite: usize,
 }
 
 /// The user cache directory, if the environment names one.
@@ -93,6 +96,7 @@ pub fn resolve_part(
                 bake_seconds: 0.0,
                 check_seconds: 0.0,
                 open_seconds: t.elapsed().as_secs_f64(),
+                dropped_nonfinite: 0,
             },
         ));
     }
@@ -120,6 +124,7 @@ pub fn resolve_part(
                         bake_seconds: 0.0,
                         check_seconds,
                         open_seconds: t.elapsed().as_secs_f64(),
+                        dropped_nonfinite: 0,
                     },
                 ));
             }
@@ -164,7 +169,7 @@ pub fn resolve_part(
         "baking {what} (n {}, depth {})",
         params.n, params.depth
     ));
-    let (bytes, _) =
+    let (bytes, report) =
         bake::bake(&mesh, params, hash, on_bake).with_context(|| format!("baking {what}"))?;
     let bake_seconds = t.elapsed().as_secs_f64();
     pending
@@ -180,6 +185,7 @@ pub fn resolve_part(
             bake_seconds,
             check_seconds,
             open_seconds: t.elapsed().as_secs_f64(),
+            dropped_nonfinite: report.dropped_nonfinite,
         },
     ))
 }

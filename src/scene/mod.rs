@@ -156,6 +156,7 @@ impl Scene {
                     bake_seconds: 0.0,
                     check_seconds: 0.0,
                     open_seconds: 0.0,
+                    dropped_nonfinite: 0,
                 },
             }],
             placed,
