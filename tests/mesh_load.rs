@@ -259,17 +259,37 @@ fn errors_name_file_and_line() {
         std::fs::write(&cut, &glb[..end]).unwrap();
         assert_contains(&error_text(&cut), &["cut.glb:", why]);
     }
-    let mut short = glb.clone();
+    let edit = |at: usize, value: u32| {
+        let mut b = glb.clone();
+        b[at..at + 4].copy_from_slice(&value.to_le_bytes());
+        std::fs::write(&cut, &b).unwrap();
+        error_text(&cut)
+    };
     let bin_at = 12 + 8 + u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
-    short[bin_at..bin_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
-    std::fs::write(&cut, &short).unwrap();
     assert_contains(
-        &error_text(&cut),
+        &edit(bin_at, u32::MAX),
         &[
             "cut.glb:",
             &format!("the chunk at byte {bin_at} gives 4294967295 bytes, past"),
         ],
     );
+    // A header length too short for a chunk (the gltf crate would
+    // underflow on it) is refused before the crate reads it.
+    for total in [0, 11, 19] {
+        assert_contains(
+            &edit(8, total),
+            &[
+                "cut.glb:",
+                &format!("its header gives a length of {total} bytes"),
+            ],
+        );
+    }
+    // A header length that stops short of the BIN chunk's padding still
+    // reads, as the gltf crate reads it.
+    let mut short = glb.clone();
+    short[8..12].copy_from_slice(&(glb.len() as u32 - 4).to_le_bytes());
+    std::fs::write(&cut, &short).unwrap();
+    assert_eq!(load_ok(&cut).triangles.len(), 6);
     // Only a primitive of lines: no triangles, and it says why.
     assert_contains(
         &error_text(&fixture("lines.gltf")),

@@ -29,7 +29,7 @@ use linespace::bake::{self, BakeError, Params};
 use linespace::format::{self, Asset, Header, HEADER_SIZE};
 use linespace::geom::{triangle_is_valid, RayError};
 use linespace::mesh::{self, generate, TriMesh};
-use linespace::render::world::{Mode, World};
+use linespace::render::world::{Mode, SceneHit, World};
 use linespace::scene::desc::SceneDesc;
 use linespace::scene::{LoadOptions, Scene};
 use linespace::solid::SolidShafts;
@@ -1085,16 +1085,19 @@ fn a_hit_beyond_f32_max_is_no_hit() {
 }
 
 /// Instances 10⁶ from the world's origin under scales of 10³–10⁵ with
-/// shears up to 100 times the scale, and rays from beside them to 10⁷ away,
-/// most aimed within 30 of a corner: local mode (the top level, then each
-/// line space) gives brute force's hits. The f32 carry into an instance's
-/// frame can move such a ray by more than its box's rounding; before the
-/// top level's boxes were padded for it (`Placed::carry_box`), 26 of
-/// 300,000 rays lost a hit that an f64 test of the carried ray confirms.
-/// Where the two differ, brute force's hit must be its own triangle
-/// test's rounding (its origin lies 10⁶ root sizes away): an f64 test of
-/// the ray carried in f32 misses that triangle or meets it within 10⁻⁶ of
-/// an edge.
+/// shears up to 100 times the scale, and rays from beside them to 10⁷ away
+/// (one in eight to 10⁹, beyond the scene's reach, where the world carries
+/// rays in f64), most aimed within 30 of a corner: local mode (the top
+/// level, then each line space) gives brute force's hits, closest and any.
+/// The f32 carry into an instance's frame can move such a ray by more than
+/// its box's rounding: without the top level's boxes padded for it
+/// (`Placed::carry_box`) 3 of these rays lose a hit that an f64 test of the
+/// carried ray confirms, and 4 without the f64 carry beyond reach. Where
+/// the two differ, brute force's hit must be
+/// its own triangle test's rounding (its origin lies 10⁶ root sizes away):
+/// an f64 test of the ray as the world carries it (in f32 from within
+/// reach, else in f64) misses that triangle or meets it within 10⁻⁶ of an
+/// edge.
 #[test]
 fn far_sheared_instances_keep_the_hits_of_brute_force() {
     let dir = tempfile::tempdir().unwrap();
@@ -1119,31 +1122,38 @@ fn far_sheared_instances_keep_the_hits_of_brute_force() {
                 _ => false,
             };
             let blocked = |w: &World| w.occluded(o, d, 0.0, f32::INFINITY, Shadow::Exact).unwrap();
-            if same && blocked(&local) == blocked(&brute) {
+            let (local_blocked, brute_blocked) = (blocked(&local), blocked(&brute));
+            if same && local_blocked == brute_blocked {
                 continue;
             }
             differ += 1;
-            // Brute force's triangle, tested in f64 along the ray carried in f32.
-            let confirmed = want.is_some_and(|b| {
+            // Brute force's triangle, tested in f64 along the ray as the
+            // world carries it: in f32 from within reach, else in f64.
+            let supported = |b: &SceneHit| {
                 let i = b.instance as usize;
                 let t = local.placed[i].to_local;
-                let carry = |v: Vec3, w: f32| {
-                    Vec3::from_array(std::array::from_fn(|k| {
-                        t[k][0] * v.x + t[k][1] * v.y + t[k][2] * v.z + t[k][3] * w
+                let near = o.abs().max_element() <= local.reach();
+                let carry = |v: Vec3, w: f64| {
+                    let f32_row = |k: usize| t[k][0] * v.x + t[k][1] * v.y + t[k][2] * v.z;
+                    let f64_row = |k: usize| {
+                        (0..3)
+                            .map(|j| f64::from(t[k][j]) * f64::from(v[j]))
+                            .sum::<f64>()
+                    };
+                    DVec3::from_array(std::array::from_fn(|k| match near {
+                        true => f64::from(f32_row(k) + t[k][3] * w as f32),
+                        false => f64_row(k) + f64::from(t[k][3]) * w,
                     }))
                 };
                 let asset = &scene.assets[scene.instances[i].asset as usize].asset;
                 let tri = &asset.view().triangles[b.prim as usize];
-                mt64(tri, carry(o, 1.0).as_dvec3(), carry(d, 0.0).as_dvec3()).is_some_and(
-                    |(t, u, v)| {
-                        u > 1e-6
-                            && v > 1e-6
-                            && u + v < 1.0 - 1e-6
-                            && got.is_none_or(|g| f64::from(g.t) > t * (1.0 + 1e-6))
-                    },
-                )
+                mt64(tri, carry(o, 1.0), carry(d, 0.0))
+                    .filter(|&(_, u, v)| u > 1e-6 && v > 1e-6 && u + v < 1.0 - 1e-6)
+            };
+            let lost = want.and_then(|b| supported(&b)).is_some_and(|(t, _, _)| {
+                got.is_none_or(|g| f64::from(g.t) > t * (1.0 + 1e-6)) || !local_blocked
             });
-            if confirmed {
+            if lost {
                 failures.push(format!(
                     "scene {case}: o {o:?} d {d:?}: local {got:?}, brute force {want:?}"
                 ));

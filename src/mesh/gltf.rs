@@ -68,23 +68,40 @@ pub fn external_buffers(path: &Path) -> Result<Vec<Vec<u8>>, MeshError> {
         .collect())
 }
 
-/// What is cut off in a binary glTF (`glTF` magic) shorter than its header
-/// or a chunk says, where the gltf crate says only that it "could not
-/// completely read the object"; `None` for text glTF and whole files.
-fn glb_truncation(bytes: &[u8]) -> Option<String> {
+/// The little-endian word at byte `at` of `bytes`, if all four are there.
+fn word(bytes: &[u8], at: usize) -> Option<usize> {
+    let b = bytes.get(at..at.checked_add(4)?)?;
+    Some(u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+}
+
+/// A binary glTF (`glTF` magic) that the gltf crate must not be given:
+/// shorter than its header, or whose header gives a length too short for
+/// one chunk (the crate subtracts the header's 12 bytes unchecked).
+fn glb_bad_header(bytes: &[u8]) -> Option<String> {
     if !bytes.starts_with(b"glTF") {
         return None;
     }
-    let word = |at: usize| {
-        let b = bytes.get(at..at + 4)?;
-        Some(u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
-    };
-    let len = bytes.len();
-    let Some(total) = word(8) else {
-        return Some(format!(
-            "truncated GLB: {len} bytes, less than its 12-byte header"
-        ));
-    };
+    match word(bytes, 8) {
+        None => Some(format!(
+            "truncated GLB: {} bytes, less than its 12-byte header",
+            bytes.len()
+        )),
+        Some(total) if total < 20 => Some(format!(
+            "invalid GLB: its header gives a length of {total} bytes, less than a header and \
+             one chunk's header (20)"
+        )),
+        Some(_) => None,
+    }
+}
+
+/// Why the gltf crate could not read a binary glTF, where its own message
+/// ("could not completely read the object") says nothing: a length in the
+/// header or a chunk's that runs past the file's end. `None` otherwise.
+fn glb_truncation(bytes: &[u8]) -> Option<String> {
+    let (len, total) = (bytes.len(), word(bytes, 8)?);
+    if !bytes.starts_with(b"glTF") {
+        return None;
+    }
     if total > len {
         return Some(format!(
             "truncated GLB: its header gives {total} bytes, the file has {len}"
@@ -92,15 +109,15 @@ fn glb_truncation(bytes: &[u8]) -> Option<String> {
     }
     let mut at = 12;
     while at < total {
-        let (Some(size), Some(_)) = (word(at), word(at + 4)) else {
+        let (Some(size), Some(_)) = (word(bytes, at), word(bytes, at + 4)) else {
             return Some(format!(
-                "truncated GLB: a chunk header at byte {at} is cut off"
+                "truncated GLB: the chunk header at byte {at} is cut off at the file's end ({len})"
             ));
         };
         let end = at.saturating_add(8).saturating_add(size);
-        if end > total {
+        if end > len {
             return Some(format!(
-                "truncated GLB: the chunk at byte {at} gives {size} bytes, past the file's end at {total}"
+                "truncated GLB: the chunk at byte {at} gives {size} bytes, past the file's end at {len}"
             ));
         }
         at = end;
@@ -118,10 +135,12 @@ pub fn read(path: &Path) -> Result<(Document, Vec<buffer::Data>), MeshError> {
         let e = e.strip_prefix("invalid glTF: ").unwrap_or(&e);
         MeshError::parse(path, None, format!("invalid glTF: {e}"))
     };
-    if let Some(e) = glb_truncation(&bytes) {
+    if let Some(e) = glb_bad_header(&bytes) {
         return Err(MeshError::parse(path, None, e));
     }
-    let Gltf { document, blob } = Gltf::from_slice_without_validation(&bytes).map_err(invalid)?;
+    let Gltf { document, blob } = Gltf::from_slice_without_validation(&bytes).map_err(|e| {
+        glb_truncation(&bytes).map_or_else(|| invalid(e), |why| MeshError::parse(path, None, why))
+    })?;
     // gltf-json's validation indexes POSITION accessors unchecked (a panic on bad
     // input), so attribute accessor indices are checked before validating.
     let json = document.into_json();

@@ -118,11 +118,7 @@ impl World<'_> {
             .abs()
             .max_element()
             .max(m.translation.abs().max_element() as f32);
-        // Largest stretch of the transform (Frobenius bound).
-        let l = m.matrix3;
-        let stretch =
-            (l.x_axis.length_squared() + l.y_axis.length_squared() + l.z_axis.length_squared())
-                .sqrt() as f32;
+        let stretch = stretch(m);
         let normal = if normal.dot(dir) > 0.0 {
             -normal
         } else {
@@ -131,9 +127,23 @@ impl World<'_> {
         Surface {
             point,
             normal,
-            error: ROUNDING * (stretch * m_local + m_world),
+            error: point_error(stretch as f32, m_local, m_world),
         }
     }
+}
+
+/// The rounding bound of a lit point ([`Surface::error`]) on an instance of
+/// largest stretch `stretch` (the Frobenius norm of its asset → world
+/// matrix), at asset coordinates of magnitude `m_local` and world ones of
+/// `m_world` (the point's or the translation's, the larger).
+pub(crate) fn point_error(stretch: f32, m_local: f32, m_world: f32) -> f32 {
+    ROUNDING * (stretch * m_local + m_world)
+}
+
+/// Frobenius norm of `m`'s linear part: a bound on how far it stretches.
+pub(crate) fn stretch(m: &DAffine3) -> f64 {
+    let l = m.matrix3;
+    (l.x_axis.length_squared() + l.y_axis.length_squared() + l.z_axis.length_squared()).sqrt()
 }
 
 /// Renders one frame of `world` as seen by `camera`.

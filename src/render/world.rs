@@ -107,19 +107,31 @@ pub fn check_frames(scene: &Scene, frames: u32) -> Result<()> {
 
 /// The top level's box of each of `placed` (index = instance) and the
 /// reach they are padded for (see [`Placed::carry_box`]): the largest
-/// coordinate of any instance's box or the eye, and 2⁻¹⁰ more for shadow
-/// rays spawned off a surface, which covers every camera and shadow ray (a
-/// ray from farther is carried in f64; see `World::local_ray`).
+/// coordinate of the eye or of any point a shadow ray leaves from (a
+/// surface point in an instance's box, moved off it by
+/// [`crate::render::Surface::spawn`]), so every camera and shadow ray is
+/// carried in f32; a ray from farther is carried in f64 (`World::local_ray`).
 fn boxes(scene: &Scene, placed: &[Placed]) -> (Vec<Aabb>, f32) {
     let exact: Vec<Aabb> = (scene.instances.iter().zip(placed))
         .map(|(i, p)| p.world_box(&scene.assets[i.asset as usize].asset))
         .collect();
     let far = |b: &Aabb| b.min.abs().max(b.max.abs()).max_element();
-    let reach = (1.0 + 1.0 / 1024.0)
-        * exact
-            .iter()
-            .map(far)
-            .fold(scene.camera.eye.abs().max_element(), f32::max);
+    let mut reach = scene.camera.eye.abs().max_element();
+    for ((i, p), b) in scene.instances.iter().zip(placed).zip(&exact) {
+        let h = scene.assets[i.asset as usize].asset.view().header;
+        let m = p.to_world();
+        let m_local = Vec3::from(h.bounds_min)
+            .abs()
+            .max(Vec3::from(h.bounds_max).abs());
+        let m_world = far(b).max(m.translation.abs().max_element() as f32);
+        let error = crate::render::point_error(
+            crate::render::stretch(&m) as f32,
+            m_local.max_element(),
+            m_world,
+        );
+        // The spawn's own rounding: 2⁻²⁰ relative, far above f32's.
+        reach = reach.max((far(b) + 2.0 * error) * (1.0 + 1.0 / 1048576.0));
+    }
     let padded = (exact.into_iter().zip(placed))
         .map(|(b, p)| p.carry_box(b, f64::from(reach)))
         .collect();

@@ -95,13 +95,19 @@ impl Placed {
     /// world ray missed the box.
     ///
     /// The bound, in the ∞-norm with `M` = asset → world and `R`, `r` the
-    /// carry's matrix and translation: the origin's rounding is at most
-    /// γ₃·(|R||o| + |r|) in the asset's frame and the direction's
-    /// γ₂·|R||d|, which at the hit (`t·|d| ≤ |o| + |b|`) moves the world
-    /// point by at most γ₃·(κ·(2|o| + |b|) + τ), κ = ‖|M||R|‖,
-    /// τ = ‖|M||r|‖; taken here with 2ε for γ₃ = 3u/(1 − 3u) ≈ 1.5ε (the
-    /// slab test's own rounding is the top level's `WIDEN`; an f64 carry's
-    /// rounding is far below the `|b|` term).
+    /// carry's matrix and translation, `u` = ε/2 and γₖ = k·u/(1 − k·u): the
+    /// origin's row `R₀x + R₁y + R₂z + r` rounds its terms at most four
+    /// times, γ₄·(|R||o| + |r|) in the asset's frame, and the direction's
+    /// γ₃·|R||d|. The hit lies in the box, so `t·|d| ≤ (|o| + |b|)/(1 − γ₃κ)`,
+    /// and the world point moves by at most
+    /// γ₄·(κ|o| + τ) + γ₃·κ·(|o| + |b|)/(1 − γ₃κ) ≤ 2ε·(κ·(2|o| + |b|) + τ)
+    /// while 2εκ ≤ 1/8, κ = ‖|M||R|‖, τ = ‖|M||r|‖. Rounding `b`'s
+    /// corners outwards is `world_box`'s 4ε pad, of which ε covers it; an f64
+    /// carry (from beyond `reach`) rounds at the root box's entry, within the
+    /// `2·reach` term. An instance carried worse than that (2εκ > 1/8: a
+    /// rotation then a scale of about 10⁶ : 1) gets the whole f32 range as
+    /// its box: the top level then always visits it, and the carried ray
+    /// answers as brute force's does.
     pub fn carry_box(&self, b: Aabb, reach: f64) -> Aabb {
         if self.carries_exactly() {
             return b;
@@ -116,6 +122,12 @@ impl Placed {
             tau = tau.max(row.dot(DVec3::from_array(
                 [0, 1, 2].map(|k| f64::from(r[k][3]).abs()),
             )));
+        }
+        if 2.0 * f64::from(f32::EPSILON) * kappa > 0.125 {
+            return Aabb {
+                min: Vec3::splat(-f32::MAX),
+                max: Vec3::splat(f32::MAX),
+            };
         }
         let size = f64::from(b.min.abs().max(b.max.abs()).max_element());
         let pad = (2.0 * f64::from(f32::EPSILON) * (kappa * (2.0 * reach + size) + tau)) as f32;

@@ -538,8 +538,9 @@ pub fn far_sheared_scene(dir: &Path, rng: &mut Rng) -> (PathBuf, Vec<DVec3>) {
 }
 
 /// A world ray (origin, direction) for [`far_sheared_scene`]: from beside
-/// the target to 10⁷ away, with a length of 10⁻³..10³, aimed at a point of
-/// one of `boxes` or, three times in four, within 30 of one of `corners`.
+/// the target to 10⁷ away (one in eight to 10⁹, far beyond the scene's
+/// reach), with a length of 10⁻³..10³, aimed at a point of one of `boxes`
+/// or, three times in four, within 30 of one of `corners`.
 pub fn far_ray(rng: &mut Rng, boxes: &[Aabb], corners: &[DVec3]) -> (Vec3, Vec3) {
     let mut r = |lo: f64, hi: f64| lo + (hi - lo) * f64::from(rng.f32());
     let target = if r(0.0, 4.0) < 1.0 {
@@ -551,7 +552,8 @@ pub fn far_ray(rng: &mut Rng, boxes: &[Aabb], corners: &[DVec3]) -> (Vec3, Vec3)
         c + DVec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)) * 10f64.powf(r(-3.0, 1.5))
     };
     let away = DVec3::new(r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)).normalize_or(DVec3::X);
-    let o = target + away * 10f64.powf(r(0.0, 7.0));
+    let farthest = if r(0.0, 8.0) < 1.0 { 9.0 } else { 7.0 };
+    let o = target + away * 10f64.powf(r(0.0, farthest));
     let d = (target - o).normalize() * 10f64.powf(r(-3.0, 3.0));
     (o.as_vec3(), d.as_vec3())
 }
