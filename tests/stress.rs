@@ -1169,6 +1169,49 @@ fn far_sheared_instances_keep_the_hits_of_brute_force() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// An instance whose f32 carry is too coarse for `Placed::carry_box`'s
+/// bound (a rotation, then a scale of 10⁷ : 10 : 1) has the whole f32 range
+/// as its top-level box, so the top level always visits it; renders of a
+/// scene holding it give brute force's hits and shadows pixel for pixel,
+/// and an ordinary instance beside it keeps its own padded box.
+#[test]
+fn coarsely_carried_instances_are_always_visited() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("cube.obj"), generate::to_obj(&unit_cube())).unwrap();
+    let c = std::f64::consts::FRAC_1_SQRT_2;
+    let p = dir.path().join("coarse.ron");
+    std::fs::write(
+        &p,
+        format!(
+            r#"Scene(camera: (eye: (5e6, 0, 60), target: (5e6, 2, 0), width: 48, height: 48),
+    lights: [Directional(direction: (0.3, -1, -0.2))],
+    meshes: {{ "cube": (path: "cube.obj", n: 3, depth: 2) }},
+    instances: [
+        (mesh: "cube", transform: (matrix: (({a}, {b}, 0, 5), ({c}, {c}, 0, 1), (0, 0, 1, -2), (0, 0, 0, 1)))),
+        (mesh: "cube", transform: (translation: (5e6, -30, 0), scale: 20)),
+    ])"#,
+            a = 1e7 * c,
+            b = -1e7 * c,
+            c = 10.0 * c,
+        ),
+    )
+    .unwrap();
+    let scene = Scene::load(&p, &load_opts(), &mut |_| {}).unwrap();
+    let local = World::new(&scene, Mode::Local, TlasKind::Bvh, 0.0, None).unwrap();
+    let brute = World::new(&scene, Mode::Brute, TlasKind::Bvh, 0.0, None).unwrap();
+    let boxes = local.tlas.instance_boxes();
+    assert_eq!(boxes[0].min, Vec3::splat(-f32::MAX), "{boxes:?}");
+    assert_eq!(boxes[0].max, Vec3::splat(f32::MAX), "{boxes:?}");
+    assert!(boxes[1].max.y < 0.0 && boxes[1].min.x > 4.9e6, "{boxes:?}");
+    let a = linespace::render::render(&local, &scene.camera, Shadow::Exact).unwrap();
+    let b = linespace::render::render(&brute, &scene.camera, Shadow::Exact).unwrap();
+    let hit = a.hits.iter().filter(|h| h.is_some()).count();
+    assert!(hit > 100, "only {hit} pixels hit");
+    assert!(a.hits.iter().any(|h| h.is_some_and(|(i, _)| i == 0)));
+    assert_eq!(a.hits, b.hits);
+    assert_eq!(a.shadowed, b.shadowed);
+}
+
 #[test]
 fn non_finite_rays_are_errors_never_panics() {
     let sphere = bake_mesh(&generate::icosphere(2), 4, 2);
