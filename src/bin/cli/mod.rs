@@ -75,8 +75,8 @@ pub fn clean_up_on_interrupt() {
 }
 
 /// Exits (status 2, as for any usage error) where the first argument is
-/// neither an option, one of `subcommands`, an existing path nor a name
-/// with an extension: a mistyped subcommand, which clap would otherwise
+/// neither an option, one of `subcommands`, a name with an extension nor a
+/// path where anything is found: a mistyped subcommand, which clap would otherwise
 /// report as a positional argument clashing with a subcommand, or the tool
 /// as a file of an unsupported format.
 pub fn refuse_unknown_first_word(tool: &str, subcommands: &[&str]) {
@@ -85,11 +85,14 @@ pub fn refuse_unknown_first_word(tool: &str, subcommands: &[&str]) {
     };
     let path = std::path::Path::new(&first);
     let word = first.to_string_lossy();
+    // Anything there (a dangling link, a path this user may not read) is
+    // left to the error of opening it.
+    let absent = matches!(std::fs::symlink_metadata(path), Err(e) if e.kind() == std::io::ErrorKind::NotFound);
     if word.starts_with('-')
         || subcommands.contains(&&*word)
         || word == "help"
         || path.extension().is_some()
-        || path.exists()
+        || !absent
     {
         return;
     }
