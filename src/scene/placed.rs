@@ -69,8 +69,13 @@ impl Placed {
     /// World box of `asset`'s triangles placed here (for the top level),
     /// widened by the rounding of its corners so it stays conservative.
     pub fn world_box(&self, asset: &Asset) -> Aabb {
+        self.world_box_by(asset, &self.to_world())
+    }
+
+    /// [`Placed::world_box`] with [`Placed::to_world`] `m` given (an f64
+    /// inverse, made once per instance and frame).
+    pub(crate) fn world_box_by(&self, asset: &Asset, m: &DAffine3) -> Aabb {
         let h = asset.view().header;
-        let m = self.to_world();
         let (lo, hi) = (
             DVec3::from(h.bounds_min.map(f64::from)),
             DVec3::from(h.bounds_max.map(f64::from)),
@@ -108,11 +113,12 @@ impl Placed {
     /// rotation then a scale of about 10⁶ : 1) gets the whole f32 range as
     /// its box: the top level then always visits it, and the carried ray
     /// answers as brute force's does.
-    pub fn carry_box(&self, b: Aabb, reach: f64) -> Aabb {
+    /// `m` is [`Placed::to_world`].
+    pub fn carry_box(&self, b: Aabb, reach: f64, m: &DAffine3) -> Aabb {
         if self.carries_exactly() {
             return b;
         }
-        let m = self.to_world().matrix3;
+        let m = m.matrix3;
         let r = &self.to_local;
         let (mut kappa, mut tau) = (0f64, 0f64);
         for i in 0..3 {
