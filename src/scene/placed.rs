@@ -110,9 +110,10 @@ impl Placed {
     /// corners outwards is `world_box`'s 4ε pad, of which ε covers it; an f64
     /// carry (from beyond `reach`) rounds at the root box's entry, within the
     /// `2·reach` term. An instance carried worse than that (2εκ > 1/8: a
-    /// rotation then a scale of about 10⁶ : 1) gets the whole f32 range as
-    /// its box: the top level then always visits it, and the carried ray
-    /// answers as brute force's does.
+    /// rotation then a scale of more than about 5·10⁵ : 1) gets the whole
+    /// f32 range as its box: the top level then always visits it, with the
+    /// carried ray brute force traces.
+    ///
     /// `m` is [`Placed::to_world`].
     pub fn carry_box(&self, b: Aabb, reach: f64, m: &DAffine3) -> Aabb {
         if self.carries_exactly() {
