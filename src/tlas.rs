@@ -70,6 +70,11 @@ impl Aabb {
         }
     }
 
+    /// The largest coordinate's magnitude: the scale of the box's rounding.
+    pub fn magnitude(&self) -> f32 {
+        self.min.abs().max(self.max.abs()).max_element()
+    }
+
     /// Midpoint (NaN for an empty box). Halves first, so it cannot overflow.
     pub fn center(&self) -> Vec3 {
         self.min * 0.5 + self.max * 0.5

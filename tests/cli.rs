@@ -574,49 +574,54 @@ fn options_that_do_not_apply_are_refused() {
     let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/default.ron");
     let cache = dir.path().to_str().unwrap();
     let ray = "0 0.5 9 0 0 -1\n";
-    for (args, error) in [
+    // The target's words, then the options (a scene's bakes go to `cache`).
+    let line = |target: &[&str], options: &str| -> Vec<String> {
+        let cache = match target.contains(&scene) {
+            true => vec!["--cache-dir", cache],
+            false => vec![],
+        };
+        (target.iter().chain(&cache).map(|w| w.to_string()))
+            .chain(options.split_whitespace().map(String::from))
+            .collect()
+    };
+    let answer = |args: &[String]| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        run(LSRENDER, &args, ray)
+    };
+    for (target, options, error) in [
         (
-            vec!["rays", asset, "--tlas", "list"],
+            &["rays", asset][..],
+            "--tlas list",
             "--tlas applies to scenes; ",
         ),
         (
-            vec!["rays", asset, "--cache-dir", cache],
+            &["rays", asset],
+            "--cache-dir .",
             "--cache-dir applies to scenes; ",
         ),
         (
-            vec!["rays", asset, "--global-n", "4"],
+            &["rays", asset],
+            "--global-n 4",
             "--global-n applies to scenes; ",
         ),
         (
-            vec!["rays", scene, "--cache-dir", cache, "--global-depth", "2"],
+            &["rays", scene],
+            "--global-depth 2",
             "--global-depth applies to --accel global only",
         ),
         (
-            vec![
-                "rays",
-                scene,
-                "--cache-dir",
-                cache,
-                "--accel",
-                "brute",
-                "--tlas",
-                "list",
-            ],
+            &["rays", scene],
+            "--accel brute --tlas list",
             "--tlas applies to --accel local only",
         ),
         (
-            vec![
-                scene,
-                "--cache-dir",
-                cache,
-                "--no-output",
-                "--global-n",
-                "4",
-            ],
+            &[scene],
+            "--no-output --global-n 4",
             "--global-n applies to --accel global only",
         ),
     ] {
-        let o = run(LSRENDER, &args, ray);
+        let args = line(target, options);
+        let o = answer(&args);
         assert!(!o.status.success(), "{args:?} must be refused");
         assert!(
             text(&o.stderr).contains(error),
@@ -629,20 +634,9 @@ fn options_that_do_not_apply_are_refused() {
             text(&o.stdout)
         );
     }
-    for args in [
-        vec!["rays", scene, "--cache-dir", cache, "--tlas", "list"],
-        vec![
-            "rays",
-            scene,
-            "--cache-dir",
-            cache,
-            "--accel",
-            "global",
-            "--global-n",
-            "4",
-        ],
-    ] {
-        let o = run(LSRENDER, &args, ray);
+    for options in ["--tlas list", "--accel global --global-n 4"] {
+        let args = line(&["rays", scene], options);
+        let o = answer(&args);
         assert!(o.status.success(), "{args:?}: {}", text(&o.stderr));
         assert_eq!(text(&o.stdout).lines().count(), 1, "{args:?}");
     }

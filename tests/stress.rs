@@ -1131,24 +1131,19 @@ fn far_sheared_instances_keep_the_hits_of_brute_force() {
             // world carries it: in f32 from within reach, else in f64.
             let supported = |b: &SceneHit| {
                 let i = b.instance as usize;
-                let t = local.placed[i].to_local;
-                let near = o.abs().max_element() <= local.reach();
-                let carry = |v: Vec3, w: f64| {
-                    let f32_row = |k: usize| t[k][0] * v.x + t[k][1] * v.y + t[k][2] * v.z;
-                    let f64_row = |k: usize| {
-                        (0..3)
-                            .map(|j| f64::from(t[k][j]) * f64::from(v[j]))
-                            .sum::<f64>()
-                    };
-                    DVec3::from_array(std::array::from_fn(|k| match near {
-                        true => f64::from(f32_row(k) + t[k][3] * w as f32),
-                        false => f64_row(k) + f64::from(t[k][3]) * w,
-                    }))
+                let p = &local.placed[i];
+                let (lo, ld) = if o.abs().max_element() <= local.reach() {
+                    (p.point(o).as_dvec3(), p.vector(d).as_dvec3())
+                } else {
+                    let m = p.to_world().inverse();
+                    (
+                        m.transform_point3(o.as_dvec3()),
+                        m.transform_vector3(d.as_dvec3()),
+                    )
                 };
                 let asset = &scene.assets[scene.instances[i].asset as usize].asset;
                 let tri = &asset.view().triangles[b.prim as usize];
-                mt64(tri, carry(o, 1.0), carry(d, 0.0))
-                    .filter(|&(_, u, v)| u > 1e-6 && v > 1e-6 && u + v < 1.0 - 1e-6)
+                mt64(tri, lo, ld).filter(|&(_, u, v)| u > 1e-6 && v > 1e-6 && u + v < 1.0 - 1e-6)
             };
             let lost = want.and_then(|b| supported(&b)).is_some_and(|(t, _, _)| {
                 got.is_none_or(|g| f64::from(g.t) > t * (1.0 + 1e-6)) || !local_blocked

@@ -112,7 +112,6 @@ pub fn check_frames(scene: &Scene, frames: u32) -> Result<()> {
 /// [`crate::render::Surface::spawn`]), so every camera and shadow ray is
 /// carried in f32; a ray from farther is carried in f64 (`World::local_ray`).
 fn boxes(scene: &Scene, placed: &[Placed]) -> (Vec<Aabb>, f32) {
-    let far = |b: &Aabb| b.min.abs().max(b.max.abs()).max_element();
     let mut reach = scene.camera.eye.abs().max_element();
     let exact: Vec<(Aabb, DAffine3)> = (scene.instances.iter().zip(placed))
         .map(|(i, p)| {
@@ -123,14 +122,14 @@ fn boxes(scene: &Scene, placed: &[Placed]) -> (Vec<Aabb>, f32) {
             let m_local = Vec3::from(h.bounds_min)
                 .abs()
                 .max(Vec3::from(h.bounds_max).abs());
-            let m_world = far(&b).max(m.translation.abs().max_element() as f32);
+            let m_world = b.magnitude().max(m.translation.abs().max_element() as f32);
             let error = crate::render::point_error(
                 crate::render::stretch(&m) as f32,
                 m_local.max_element(),
                 m_world,
             );
             // The spawn's own rounding: 2⁻²⁰ relative, far above f32's.
-            reach = reach.max((far(&b) + 2.0 * error) * (1.0 + 1.0 / 1048576.0));
+            reach = reach.max((b.magnitude() + 2.0 * error) * (1.0 + 1.0 / 1048576.0));
             (b, m)
         })
         .collect();

@@ -84,7 +84,7 @@ impl Placed {
         for p in crate::geom::corners(lo, hi) {
             bounds = bounds.grow(m.transform_point3(p).as_vec3());
         }
-        let pad = bounds.min.abs().max(bounds.max.abs()).max_element() * f32::EPSILON * 4.0;
+        let pad = bounds.magnitude() * f32::EPSILON * 4.0;
         bounds.min -= Vec3::splat(pad);
         bounds.max += Vec3::splat(pad);
         bounds
@@ -136,7 +136,7 @@ impl Placed {
                 max: Vec3::splat(f32::MAX),
             };
         }
-        let size = f64::from(b.min.abs().max(b.max.abs()).max_element());
+        let size = f64::from(b.magnitude());
         let pad = (2.0 * f64::from(f32::EPSILON) * (kappa * (2.0 * reach + size) + tau)) as f32;
         Aabb {
             min: b.min - Vec3::splat(pad),
@@ -155,14 +155,17 @@ impl Placed {
             ]
     }
 
-    pub(crate) fn point(&self, p: Vec3) -> Vec3 {
+    /// World → asset frame in f32, the carry of ray origins (rows
+    /// evaluated left to right, without fused multiply-adds).
+    pub fn point(&self, p: Vec3) -> Vec3 {
         let r = &self.to_local;
         Vec3::from_array(std::array::from_fn(|k| {
             r[k][0] * p.x + r[k][1] * p.y + r[k][2] * p.z + r[k][3]
         }))
     }
 
-    pub(crate) fn vector(&self, d: Vec3) -> Vec3 {
+    /// [`Placed::point`] for directions.
+    pub fn vector(&self, d: Vec3) -> Vec3 {
         let r = &self.to_local;
         Vec3::from_array(std::array::from_fn(|k| {
             r[k][0] * d.x + r[k][1] * d.y + r[k][2] * d.z
