@@ -19,7 +19,7 @@ use linespace::probe;
 
 /// Camera rays over a `w × h` image looking at the asset from the front.
 fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
-    let hd = a.header;
+    let hd = a.header();
     probe::camera_rays(Vec3::from(hd.bounds_min), Vec3::from(hd.bounds_max), w, h)
 }
 
@@ -28,7 +28,7 @@ fn camera_rays(a: &Asset, w: u32, h: u32) -> Vec<Ray> {
 /// light).
 fn shadow_rays(a: &Asset, cam: &[Ray]) -> Vec<Ray> {
     let t = Tracer::new(a.view(), Accel::LineSpace);
-    let hd = a.header;
+    let hd = a.header();
     let lo = Vec3::from(hd.bounds_min);
     let hi = Vec3::from(hd.bounds_max);
     let light = probe::light(lo, hi);

@@ -63,10 +63,10 @@ struct Frame {
 impl Frame {
     fn of(a: &Asset, name: &str) -> Frame {
         Frame {
-            lo: Vec3::from(a.header.bounds_min),
-            hi: Vec3::from(a.header.bounds_max),
+            lo: Vec3::from(a.header().bounds_min),
+            hi: Vec3::from(a.header().bounds_max),
             interior: name == "sponza",
-            eps: a.header.root_size * 1e-4,
+            eps: a.header().root_size * 1e-4,
         }
     }
 
@@ -122,7 +122,7 @@ struct Secondary {
 
 fn secondary_rays(a: &Asset, f: &Frame, cam: &[Ray]) -> Secondary {
     let t = Tracer::new(a.view(), Accel::LineSpace);
-    let tris = a.view().triangles;
+    let tris = a.view().triangles();
     let hits: Vec<(usize, f32, Vec3)> = cam
         .par_iter()
         .enumerate()
@@ -197,10 +197,10 @@ struct PeerInput {
 
 impl PeerInput {
     fn new(m: &mesh::TriMesh, a: &Asset) -> PeerInput {
-        let off = Vec3::from(a.header.frame_offset.map(|x| x as f32));
+        let off = Vec3::from(a.header().frame_offset.map(|x| x as f32));
         assert_eq!(
             off.as_dvec3().to_array(),
-            a.header.frame_offset,
+            a.header().frame_offset,
             "frame offset is not an f32"
         );
         let positions: Vec<[f32; 3]> = m
@@ -208,7 +208,7 @@ impl PeerInput {
             .iter()
             .map(|p| (Vec3::from(*p) - off).to_array())
             .collect();
-        let tris = a.view().triangles;
+        let tris = a.view().triangles();
         let mut out = PeerInput {
             positions,
             indices: vec![],

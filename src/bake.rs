@@ -60,6 +60,9 @@ pub enum BakeError {
     TooWide { extent: f64 },
     #[error("serialising the asset failed: {0}")]
     Serialize(String),
+    /// A defect of the baker: its arrays fail the checks a file's pass.
+    #[error("the baked arrays are inconsistent: {0}")]
+    Inconsistent(String),
 }
 
 /// What a bake built, and how long each phase took.
@@ -234,12 +237,23 @@ pub fn bake_in_memory(
 /// walk reads (parameters, root, bounds, frame offset and counts); the
 /// fields that describe a file (magic, version, archive, sections,
 /// checksums) are left zero.
+///
+/// Its fields are private and checked as a file's are when it is made (see
+/// [`AssetView`]).
 pub struct Baked {
-    pub header: Header,
-    pub data: AssetData,
+    header: Header,
+    data: AssetData,
 }
 
 impl Baked {
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    pub fn data(&self) -> &AssetData {
+        &self.data
+    }
+
     pub fn view(&self) -> AssetView<'_> {
         self.data.view(&self.header)
     }
@@ -446,7 +460,12 @@ fn build(
         estimated_peak_bytes: estimate,
         seconds,
     };
-    Ok((Baked { header, data }, report))
+    let baked = Baked { header, data };
+    baked
+        .view()
+        .check_indices()
+        .map_err(BakeError::Inconsistent)?;
+    Ok((baked, report))
 }
 
 /// A translation that brings a mesh far from the origin near it *exactly*:

@@ -168,8 +168,9 @@ impl AssetData {
 
     /// The arrays where they lie, as [`Asset::view`] reads an archive's: an
     /// asset baked in memory (the global baseline) is walked without being
-    /// archived, so without the archive's size limit.
-    pub fn view<'a>(&'a self, header: &'a Header) -> AssetView<'a> {
+    /// archived, so without the archive's size limit. Only for the baker's
+    /// own arrays (see [`AssetView`]), which it checks.
+    pub(crate) fn view<'a>(&'a self, header: &'a Header) -> AssetView<'a> {
         AssetView {
             header,
             levels: &self.levels,
@@ -179,6 +180,7 @@ impl AssetData {
             leaf_offsets: &self.leaf_offsets,
             leaf_tris: &self.leaf_tris,
             triangles: &self.triangles,
+            shaft_words: header.shaft_words(),
         }
     }
 }
@@ -225,7 +227,8 @@ impl Backing {
 /// An opened, validated asset.
 pub struct Asset {
     backing: Backing,
-    pub header: Header,
+    /// Private: [`Asset::view`] hands it out beside the arrays it describes.
+    header: Header,
 }
 
 impl std::fmt::Debug for Asset {
@@ -237,17 +240,108 @@ impl std::fmt::Debug for Asset {
     }
 }
 
-/// Typed in-place views of an asset's arrays.
+/// Typed in-place views of an asset's arrays, made only from arrays whose
+/// indices are known to be in range (see [`AssetView::check_indices`]): a
+/// file's, checked when it is opened, or the baker's own. The fields are
+/// private so that no other code can make one, which lets the tracer read
+/// them without bounds checks.
 #[derive(Clone, Copy)]
 pub struct AssetView<'a> {
-    pub header: &'a Header,
-    pub levels: &'a [LevelRange],
-    pub children: &'a [u32],
-    pub occupancy: &'a [OccWord],
-    pub shafts: &'a [u32],
-    pub leaf_offsets: &'a [u32],
-    pub leaf_tris: &'a [u32],
-    pub triangles: &'a [[f32; 9]],
+    header: &'a Header,
+    levels: &'a [LevelRange],
+    children: &'a [u32],
+    occupancy: &'a [OccWord],
+    shafts: &'a [u32],
+    leaf_offsets: &'a [u32],
+    leaf_tris: &'a [u32],
+    triangles: &'a [[f32; 9]],
+    /// `header.shaft_words()`, which the walk's lookups would recompute.
+    shaft_words: usize,
+}
+
+impl<'a> AssetView<'a> {
+    pub fn header(&self) -> &'a Header {
+        self.header
+    }
+    /// Per level, its range of inner nodes.
+    pub fn levels(&self) -> &'a [LevelRange] {
+        self.levels
+    }
+    /// Per inner node, the index of its first filled child.
+    pub fn children(&self) -> &'a [u32] {
+        self.children
+    }
+    pub fn occupancy(&self) -> &'a [OccWord] {
+        self.occupancy
+    }
+    pub fn shafts(&self) -> &'a [u32] {
+        self.shafts
+    }
+    pub fn leaf_offsets(&self) -> &'a [u32] {
+        self.leaf_offsets
+    }
+    pub fn leaf_tris(&self) -> &'a [u32] {
+        self.leaf_tris
+    }
+    pub fn triangles(&self) -> &'a [[f32; 9]] {
+        self.triangles
+    }
+
+    // Reads without bounds checks for the walk's innermost steps (about 2%
+    // of a dynamic scene's instructions). Each index they take comes from
+    // the checked arrays themselves.
+
+    /// `children()[node]`.
+    ///
+    /// # Safety
+    /// `node` must be below the header's inner node count.
+    #[inline(always)]
+    pub(crate) unsafe fn first_child_unchecked(&self, node: usize) -> u32 {
+        debug_assert!(node < self.children.len());
+        // SAFETY: `children` has one entry per inner node (checked).
+        unsafe { *self.children.get_unchecked(node) }
+    }
+
+    /// Bit `shaft` of inner node `node`'s line space.
+    ///
+    /// # Safety
+    /// `node` must be below the header's inner node count and `shaft` below
+    /// [`crate::linespace::shaft_count`] of its `n`.
+    #[inline(always)]
+    pub(crate) unsafe fn shaft_unchecked(&self, node: usize, shaft: usize) -> bool {
+        let i = node * self.shaft_words + (shaft >> 5);
+        debug_assert!(i < self.shafts.len());
+        // SAFETY: `shafts` holds `shaft_words` words per inner node (checked).
+        unsafe { *self.shafts.get_unchecked(i) >> (shaft & 31) & 1 != 0 }
+    }
+
+    /// Leaf `leaf`'s triangle references.
+    ///
+    /// # Safety
+    /// `leaf` must be below the header's leaf count.
+    #[inline(always)]
+    pub(crate) unsafe fn leaf_unchecked(&self, leaf: usize) -> &'a [u32] {
+        debug_assert!(leaf + 1 < self.leaf_offsets.len());
+        // SAFETY: there are `leaves + 1` offsets, rising from 0 to the
+        // reference count (checked).
+        unsafe {
+            let a = *self.leaf_offsets.get_unchecked(leaf) as usize;
+            let b = *self.leaf_offsets.get_unchecked(leaf + 1) as usize;
+            self.leaf_tris.get_unchecked(a..b)
+        }
+    }
+}
+
+/// `triangles[prim]`, for the triangle tests' gathers.
+///
+/// # Safety
+/// `prim` must be below `triangles.len()`: a leaf reference of the view
+/// `triangles` belongs to (checked below its count) or an index below it.
+#[inline(always)]
+pub(crate) unsafe fn triangle_unchecked(triangles: &[[f32; 9]], prim: u32) -> &[f32; 9] {
+    debug_assert!((prim as usize) < triangles.len());
+    // SAFETY: the caller's.
+    unsafe { triangles.get_unchecked(prim as usize) }
 }
 
 /// Reinterprets an archived slice as its native record type.
@@ -433,8 +527,13 @@ impl Asset {
                 leaf_offsets: native(data.leaf_offsets.as_slice()),
                 leaf_tris: native(data.leaf_tris.as_slice()),
                 triangles: native(data.triangles.as_slice()),
+                shaft_words: self.header.shaft_words(),
             }
         }
+    }
+
+    pub fn header(&self) -> &Header {
+        &self.header
     }
 
     /// The asset's arrays, read in place.
@@ -533,8 +632,8 @@ fn check_params(h: &Header) -> Result<(), String> {
 
 impl<'a> AssetView<'a> {
     /// Every index in range and every count consistent with the header, so the
-    /// tracer can index without further checks failing.
-    fn check_indices(&self) -> Result<(), String> {
+    /// tracer can index without further checks.
+    pub(crate) fn check_indices(&self) -> Result<(), String> {
         let h = self.header;
         let inner = self.children.len();
         if inner != h.inner_nodes as usize {

@@ -32,7 +32,7 @@ const SAMPLES: [f32; 3] = [0.1, 0.5, 0.9];
 
 impl SolidShafts {
     pub fn build(view: AssetView<'_>) -> SolidShafts {
-        let h = view.header;
+        let h = view.header();
         let n = h.n;
         let ws = shaft_words(n);
         let count = shaft_count(n);
@@ -55,7 +55,7 @@ impl SolidShafts {
                 let mut word = 0u32;
                 for b in 0..32 {
                     let s = w * 32 + b;
-                    if s >= count || !bit(&view.shafts[..ws], s) {
+                    if s >= count || !bit(&view.shafts()[..ws], s) {
                         continue;
                     }
                     let (fa, pa, fb, pb) = shaft_ends(n, s);
@@ -80,7 +80,7 @@ impl SolidShafts {
             .collect();
         SolidShafts {
             solid: words.iter().map(|w| w.count_ones() as usize).sum(),
-            filled: view.shafts[..ws]
+            filled: view.shafts()[..ws]
                 .iter()
                 .map(|w| w.count_ones() as usize)
                 .sum(),

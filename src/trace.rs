@@ -35,7 +35,7 @@ use std::mem::MaybeUninit;
 
 use glam::Vec3;
 
-use crate::format::{AssetView, MAX_DEPTH};
+use crate::format::{triangle_unchecked, AssetView, MAX_DEPTH};
 use crate::geom::{with_axes, AxisOrder, LaneHits, Prepared, RayError};
 use crate::lanes::{F4, M4};
 use crate::linespace::{bit, patch_of, shaft_index, PATCH_SHRINK};
@@ -474,7 +474,8 @@ impl Width for Four {
         // Element by element: the batch was just written one element at a
         // time, and a wide load of it would wait for those stores.
         pr.intersect4(
-            std::array::from_fn(|j| &tris[batch[j] as usize]),
+            // SAFETY: as for `Eight`.
+            std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) }),
             tmin,
             tmax,
             axes,
@@ -518,7 +519,9 @@ impl Width for Eight {
         axes: impl AxisOrder,
     ) -> LaneHits<[f32; 8]> {
         // Element by element, as `Four` does.
-        let v = std::array::from_fn(|j| &tris[batch[j] as usize]);
+        // SAFETY: a batch holds leaf references or, in `brute`, indices
+        // below the triangle count.
+        let v = std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) });
         // SAFETY: an `Eight` exists only where the CPU runs AVX2.
         unsafe { pr.intersect8(v, tmin, tmax, axes) }
     }
@@ -575,7 +578,7 @@ impl Walk {
 
 impl<'a> Tracer<'a> {
     pub fn new(view: AssetView<'a>, accel: Accel) -> Tracer<'a> {
-        let h = view.header;
+        let h = view.header();
         let (nf, root_size) = (h.n as f32, h.root_size);
         let cell0 = root_size / nf;
         let pad = f64::from(root_size) * BOUNDS_PAD;
@@ -596,7 +599,7 @@ impl<'a> Tracer<'a> {
             accel,
             solid: None,
             large_leaves: u64::from(h.leaf_refs) >= LARGE_LEAF * u64::from(h.leaves.max(1)),
-            prefetch: std::mem::size_of_val(view.triangles) >= PREFETCH_FROM,
+            prefetch: std::mem::size_of_val(view.triangles()) >= PREFETCH_FROM,
             margin,
             clip_min: Vec3::from(h.bounds_min.map(|b| widened(b, -pad))),
             clip_max: Vec3::from(h.bounds_max.map(|b| widened(b, pad))),
@@ -729,7 +732,7 @@ impl<'a> Tracer<'a> {
 
     fn brute<const ANY: bool>(&self, s: &Setup) -> Option<(f32, u32, f32, f32)> {
         let mut best = None;
-        let count = self.view.triangles.len() as u32;
+        let count = self.view.triangles().len() as u32;
         for first in (0..count).step_by(Four::N) {
             // A short last batch repeats the last triangle.
             let batch = std::array::from_fn(|j| (first + j as u32).min(count - 1));
@@ -761,24 +764,25 @@ impl<'a> Tracer<'a> {
     /// leaf's index at the deepest level, else an inner node's.
     #[inline(always)]
     fn child_at(&self, node: u32, lin: usize) -> Option<u32> {
-        let word = self.view.occupancy[node as usize * self.wo + (lin >> 5)];
+        // Checked: `lin` comes from the walk's floating-point cell indices.
+        let word = self.view.occupancy()[node as usize * self.wo + (lin >> 5)];
         let b = 1u32 << (lin & 31);
         (word.bits & b != 0).then(|| {
-            self.view.children[node as usize] + word.rank + (word.bits & (b - 1)).count_ones()
+            // SAFETY: `node` is the root or a filled child of the level
+            // above: an inner node (the view's ranks are checked).
+            let first = unsafe { self.view.first_child_unchecked(node as usize) };
+            first + word.rank + (word.bits & (b - 1)).count_ones()
         })
     }
 
     /// A leaf's triangle references, their triangles' prefetch asked for.
     #[inline(always)]
     fn leaf_list(&self, leaf: usize) -> &'a [u32] {
-        let v = &self.view;
-        let (a, b) = (
-            v.leaf_offsets[leaf] as usize,
-            v.leaf_offsets[leaf + 1] as usize,
-        );
-        let list = &v.leaf_tris[a..b];
+        // SAFETY: `leaf` is a filled child of the deepest inner level: a
+        // leaf (the view's ranks are checked).
+        let list = unsafe { self.view.leaf_unchecked(leaf) };
         if self.prefetch {
-            prefetch_triangles(v.triangles, list);
+            prefetch_triangles(self.view.triangles(), list);
         }
         list
     }
@@ -879,7 +883,7 @@ impl<'a> Tracer<'a> {
         width: W,
     ) -> bool {
         let tmax = best.map_or(s.tmax, |b| b.0);
-        let h = width.intersect(&s.pr, self.view.triangles, batch, s.tmin, tmax, axes);
+        let h = width.intersect(&s.pr, self.view.triangles(), batch, s.tmin, tmax, axes);
         let mut hits = h.hits;
         while hits != 0 {
             let j = hits.trailing_zeros() as usize;
@@ -941,10 +945,9 @@ impl<'a> Tracer<'a> {
     ) -> bool {
         self.shaft_at(w, level, base, t_near, a_in, t_far, a_out)
             .is_none_or(|s| {
-                bit(
-                    &self.view.shafts[node as usize * self.ws..(node as usize + 1) * self.ws],
-                    s,
-                )
+                // SAFETY: `node` is an inner node (a filled child above the
+                // deepest level) and `shaft_index` below `shaft_count(n)`.
+                unsafe { self.view.shaft_unchecked(node as usize, s) }
             })
     }
 
@@ -1139,7 +1142,7 @@ impl<'a> Tracer<'a> {
         let (t_shift, t_start, t_end) = (st.t_shift, st.t_start, st.t_end);
         if use_ls {
             let root = self.shaft_at(w, 0, &st.base0, st.t_near, st.a_in, st.t_far, st.a_out);
-            if root.is_some_and(|r| !bit(&self.view.shafts[..self.ws], r)) {
+            if root.is_some_and(|r| !bit(&self.view.shafts()[..self.ws], r)) {
                 return None;
             }
             if t_start + t_shift >= early.t

@@ -188,7 +188,7 @@ pub fn tune(
     };
     // Every bake of one mesh has the same bounds and frame, so one ray set
     // serves them all; the shadow rays leave the first one's exact hits.
-    let h = first.header;
+    let h = first.header();
     let (lo, hi) = (Vec3::from(h.bounds_min), Vec3::from(h.bounds_max));
     let tracer = Tracer::new(first.view(), Accel::LineSpace);
     let camera = match rays {

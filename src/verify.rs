@@ -17,13 +17,13 @@ use crate::ntree::{self, Grid, CELL_MARGIN};
 pub fn verify(asset: &Asset) -> Result<String, String> {
     asset.verify_checksum()?;
     let v = asset.view();
-    let h = v.header;
+    let h = v.header();
     let (n, wo) = (h.n, h.occupancy_words());
     let nn = n as usize;
     // Line spaces: the OR of the filled children's mask rows.
     let table = MaskTable::build(n);
-    let expect = table.line_spaces(v.occupancy);
-    if let Some(i) = expect.iter().zip(v.shafts).position(|(a, b)| a != b) {
+    let expect = table.line_spaces(v.occupancy());
+    if let Some(i) = expect.iter().zip(v.shafts()).position(|(a, b)| a != b) {
         return Err(format!(
             "line space of node {} differs from its children's masks (word {i})",
             i / h.shaft_words()
@@ -32,10 +32,10 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     // Cell coordinates of every node, level by level, to check the leaves.
     let mut coords: Vec<[u32; 3]> = vec![[0; 3]];
     let mut leaf_coords = Vec::new();
-    for (l, lv) in v.levels.iter().enumerate() {
+    for (l, lv) in v.levels().iter().enumerate() {
         let mut next = Vec::new();
         for (k, node) in (lv.first..lv.first + lv.count).enumerate() {
-            let occ = &v.occupancy[node as usize * wo..(node as usize + 1) * wo];
+            let occ = &v.occupancy()[node as usize * wo..(node as usize + 1) * wo];
             let mut any = false;
             for c in 0..nn * nn * nn {
                 if occ[c / 32].bits >> (c % 32) & 1 != 0 {
@@ -52,7 +52,7 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
                 return Err(format!("inner node {node} has no filled child"));
             }
         }
-        if l + 1 == v.levels.len() {
+        if l + 1 == v.levels().len() {
             leaf_coords = next;
         } else {
             coords = next;
@@ -69,15 +69,15 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
         .par_iter()
         .enumerate()
         .try_for_each(|(leaf, c)| {
-            let tris =
-                &v.leaf_tris[v.leaf_offsets[leaf] as usize..v.leaf_offsets[leaf + 1] as usize];
+            let tris = &v.leaf_tris()
+                [v.leaf_offsets()[leaf] as usize..v.leaf_offsets()[leaf + 1] as usize];
             if tris.is_empty() {
                 return Err(format!("leaf {leaf} is empty"));
             }
             let center =
                 root_min + (DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + 0.5) * cell;
             for &t in tris {
-                let tri = &v.triangles[t as usize];
+                let tri = &v.triangles()[t as usize];
                 let p: [glam::Vec3; 3] =
                     std::array::from_fn(|k| glam::Vec3::from_slice(&tri[3 * k..3 * k + 3]));
                 if !triangle_is_valid(p) {
@@ -109,7 +109,7 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     // triangles (the bake stores the ones it drops as zeros, which are not);
     // with the soundness checks above, no other tree is valid.
     let mut kept = Vec::new();
-    for (t, tri) in v.triangles.iter().enumerate() {
+    for (t, tri) in v.triangles().iter().enumerate() {
         let p: [glam::Vec3; 3] =
             std::array::from_fn(|k| glam::Vec3::from_slice(&tri[3 * k..3 * k + 3]));
         if triangle_is_valid(p) {
@@ -129,23 +129,26 @@ pub fn verify(asset: &Asset) -> Result<String, String> {
     // file's leaves, never more but for rounding at enlarged faces: twice
     // that and more, it is not built on (the file may be hostile).
     let budget = 2 * h.leaf_refs as usize + 4096;
-    let Some(tree) = ntree::build(grid, v.triangles, &kept, budget, |_| {}) else {
+    let Some(tree) = ntree::build(grid, v.triangles(), &kept, budget, |_| {}) else {
         return Err(format!(
             "the file's triangles overlap more than twice as many cells as its {} leaf \
              references list (a cell lacks a triangle it touches)",
             h.leaf_refs
         ));
     };
-    let differs = if tree.levels != v.levels {
+    let differs = if tree.levels != v.levels() {
         Some("levels")
-    } else if tree.children != v.children {
+    } else if tree.children != v.children() {
         Some("children")
-    } else if tree.occupancy != v.occupancy {
+    } else if tree.occupancy != v.occupancy() {
         Some("occupancy")
-    } else if tree.leaf_offsets != v.leaf_offsets
+    } else if tree.leaf_offsets != v.leaf_offsets()
         || !tree.leaf_offsets.windows(2).all(|w| {
             let r = w[0] as usize..w[1] as usize;
-            let (mut a, mut b) = (tree.leaf_tris[r.clone()].to_vec(), v.leaf_tris[r].to_vec());
+            let (mut a, mut b) = (
+                tree.leaf_tris[r.clone()].to_vec(),
+                v.leaf_tris()[r].to_vec(),
+            );
             a.sort_unstable();
             b.sort_unstable();
             a == b

@@ -34,7 +34,7 @@ fn round_trip_is_byte_identical() {
     linespace::output::write(&path, &bytes).unwrap();
     let asset = Asset::open(&path).unwrap();
     assert_eq!(asset.bytes(), &bytes[..]);
-    let again = format::write_bytes(asset.header, &asset.to_data()).unwrap();
+    let again = format::write_bytes(*asset.header(), &asset.to_data()).unwrap();
     assert_eq!(
         again, bytes,
         "deserialise + serialise must reproduce the file"
@@ -53,7 +53,7 @@ fn round_trip_is_byte_identical() {
 #[test]
 fn bounds_that_cut_off_a_triangle_fail_verify() {
     let asset = Asset::from_bytes(&small_asset_bytes()).unwrap();
-    let mut header = asset.header;
+    let mut header = *asset.header();
     header.bounds_max[0] = header.bounds_max[0].next_down();
     let cut = Asset::from_bytes(&format::write_bytes(header, &asset.to_data()).unwrap()).unwrap();
     let e = linespace::verify::verify(&cut).unwrap_err();
@@ -74,7 +74,7 @@ fn a_leaf_missing_a_triangle_fails_verify() {
     for o in &mut d.leaf_offsets[leaf + 1..] {
         *o -= 1;
     }
-    let lacking = Asset::from_bytes(&format::write_bytes(asset.header, &d).unwrap()).unwrap();
+    let lacking = Asset::from_bytes(&format::write_bytes(*asset.header(), &d).unwrap()).unwrap();
     let e = linespace::verify::verify(&lacking).unwrap_err();
     assert!(
         e.contains("lack") && e.contains("triangle it touches"),
@@ -176,7 +176,7 @@ fn golden_file_keeps_loading() {
         std::fs::write(GOLDEN_RAYS, out).unwrap();
     }
     let asset = Asset::open(std::path::Path::new(GOLDEN)).unwrap();
-    let h = asset.header;
+    let h = asset.header();
     assert_eq!(
         (h.version_major, h.n, h.depth, h.triangle_count),
         (1, 3, 2, 320)
@@ -207,11 +207,11 @@ fn golden_file_keeps_loading() {
 #[test]
 fn index_damage_is_named_at_open() {
     let asset = Asset::from_bytes(&small_asset_bytes()).unwrap();
-    let tris = asset.view().triangles.len() as u32;
-    let refs = asset.view().leaf_tris.len();
-    let leaves = asset.view().leaf_offsets.len() - 1;
+    let tris = asset.view().triangles().len() as u32;
+    let refs = asset.view().leaf_tris().len();
+    let leaves = asset.view().leaf_offsets().len() - 1;
     let refused = |d: &format::AssetData, what: &str| {
-        let bytes = format::write_bytes(asset.header, d).unwrap();
+        let bytes = format::write_bytes(*asset.header(), d).unwrap();
         match Asset::from_bytes(&bytes) {
             Err(FormatError::Corrupt { what: w, .. }) => {
                 assert!(w.contains(what), "expected {what:?}, got {w:?}")
@@ -251,9 +251,9 @@ fn in_memory_bakes_hold_what_files_hold() {
     let asset = Asset::from_bytes(&bytes).unwrap();
     let (baked, mem) = linespace::bake::bake_in_memory(mesh.corners(), p, &mut |_| {}).unwrap();
     assert_eq!((mem.dropped_degenerate, mem.dropped_nonfinite), (1, 1));
-    assert_ne!(asset.header.frame_offset, [0.0; 3]);
-    assert!(baked.data == asset.to_data(), "the arrays differ");
-    let (f, m) = (asset.header, baked.header);
+    assert_ne!(asset.header().frame_offset, [0.0; 3]);
+    assert!(*baked.data() == asset.to_data(), "the arrays differ");
+    let (f, m) = (asset.header(), baked.header());
     assert_eq!(
         (
             f.n,
@@ -289,7 +289,7 @@ fn in_memory_bakes_hold_what_files_hold() {
         )
     );
     assert_eq!(file.section_bytes, mem.section_bytes);
-    let lens: Vec<u64> = asset.header.sections.iter().map(|s| s.len).collect();
+    let lens: Vec<u64> = asset.header().sections.iter().map(|s| s.len).collect();
     let reported: Vec<u64> = file.section_bytes.iter().map(|s| s.1).collect();
     assert_eq!(lens, reported, "the file's section table");
     let arrays: u64 = file.section_bytes.iter().map(|s| s.1).sum();

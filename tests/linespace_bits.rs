@@ -125,13 +125,13 @@ fn line_space_bits_match_separating_axis_test() {
         // Every node of a real bake: bit set iff some filled child meets the shaft.
         let asset = bake_mesh(&knot, n, 3);
         let v = asset.view();
-        let (wo, ws) = (v.header.occupancy_words(), v.header.shaft_words());
-        for node in 0..v.children.len() {
-            let occ = &v.occupancy[node * wo..(node + 1) * wo];
+        let (wo, ws) = (v.header().occupancy_words(), v.header().shaft_words());
+        for node in 0..v.children().len() {
+            let occ = &v.occupancy()[node * wo..(node + 1) * wo];
             let filled: Vec<usize> = (0..cells)
                 .filter(|&c| occ[c / 32].bits >> (c % 32) & 1 != 0)
                 .collect();
-            let ls = &v.shafts[node * ws..(node + 1) * ws];
+            let ls = &v.shafts()[node * ws..(node + 1) * ws];
             for (s, row) in sat.iter().enumerate() {
                 let must = filled.iter().any(|&c| row[c] == Some(true));
                 let may = filled.iter().any(|&c| row[c] != Some(false));
@@ -139,7 +139,7 @@ fn line_space_bits_match_separating_axis_test() {
                 assert!(got == must || (got && may), "n={n} node {node} shaft {s}: bit {got}, independent test says {must} (may {may})");
             }
         }
-        eprintln!("n={n}: table and {} node line spaces agree with the SAT test ({ambiguous} touching pairs)", v.children.len());
+        eprintln!("n={n}: table and {} node line spaces agree with the SAT test ({ambiguous} touching pairs)", v.children().len());
     }
 }
 
@@ -151,9 +151,9 @@ fn sampled_segments_through_geometry_have_their_bit_set() {
     for (n, depth) in [(3u32, 2u32), (4, 1)] {
         let asset = bake_mesh(&m, n, depth);
         let v = asset.view();
-        let h = v.header;
+        let h = v.header();
         let ws = h.shaft_words();
-        let tracer_tris: Vec<[f32; 9]> = v.triangles.to_vec();
+        let tracer_tris: Vec<[f32; 9]> = v.triangles().to_vec();
         let root = DVec3::from(h.root_min.map(f64::from));
         let size = h.root_size as f64;
         let mut rng = Rng(7 + n as u64);
@@ -186,7 +186,7 @@ fn sampled_segments_through_geometry_have_their_bit_set() {
             if hit {
                 let s = linespace::linespace::shaft_index(n, fa, pa, fb, pb);
                 assert!(
-                    bit(&v.shafts[..ws], s),
+                    bit(&v.shafts()[..ws], s),
                     "n={n}: segment {a:?}-{b:?} hits geometry but shaft {s} is empty"
                 );
                 checked += 1;

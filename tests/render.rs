@@ -395,7 +395,9 @@ fn motions_at_frame_7_follow_the_spec(scene: &Scene) {
     };
     // The knot: scale 0.5, then 7 · 9 = 63 degrees about the world x axis
     // through its bounds centre p = 0.5 · c, which stays put.
-    let h = scene.assets[scene.instances[0].asset as usize].asset.header;
+    let h = scene.assets[scene.instances[0].asset as usize]
+        .asset
+        .header();
     let c = (DVec3::from(h.bounds_min.map(f64::from)) + DVec3::from(h.bounds_max.map(f64::from)))
         / 2.0
         + DVec3::from(h.frame_offset);
@@ -691,7 +693,7 @@ fn editing_a_gltf_buffer_makes_its_bake_stale() {
     )
     .unwrap();
     let local = LoadOptions::default();
-    let bounds = |s: &Scene| s.assets[0].asset.header.bounds_max;
+    let bounds = |s: &Scene| s.assets[0].asset.header().bounds_max;
     let s = Scene::load(&p, &local, &mut |_| {}).unwrap();
     assert!(s.times.bake > 0.0);
     let before = bounds(&s);
@@ -840,7 +842,7 @@ fn gltf_gpu_instancing_makes_instances() {
     let flat = linespace::mesh::load(&path).unwrap();
     assert_eq!(flat.triangles.len(), 3 * 4);
     // Where each instance puts the source origin (its placement is f32).
-    let off = glam::DVec3::from(scene.assets[0].asset.view().header.frame_offset);
+    let off = glam::DVec3::from(scene.assets[0].asset.view().header().frame_offset);
     let at: Vec<glam::DVec3> = scene
         .placed
         .iter()
@@ -906,7 +908,7 @@ fn gltf_mesh_bakes_never_stand_in_for_each_other() {
     let counts: Vec<u32> = scene
         .assets
         .iter()
-        .map(|a| a.asset.view().header.triangle_count)
+        .map(|a| a.asset.view().header().triangle_count)
         .collect();
     let files: Vec<PathBuf> = scene.assets.iter().map(|a| a.origin.path.clone()).collect();
     drop(scene);
@@ -916,7 +918,7 @@ fn gltf_mesh_bakes_never_stand_in_for_each_other() {
     let now: Vec<u32> = again
         .assets
         .iter()
-        .map(|a| a.asset.view().header.triangle_count)
+        .map(|a| a.asset.view().header().triangle_count)
         .collect();
     assert_eq!(now, counts);
     let lines = Scene::load(&dir.path().join("lines.gltf"), &beside, &mut |_| {}).unwrap();

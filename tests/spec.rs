@@ -186,9 +186,13 @@ for p in sys.argv[2:]:
     assert_eq!(got.len(), files.len());
     for (line, path) in got.iter().zip(files) {
         let asset = Asset::open(path).unwrap();
-        let (h, v) = (asset.header, asset.view());
+        let (h, v) = (asset.header(), asset.view());
         let sum = |xs: &[u32]| xs.iter().map(|&x| u64::from(x)).sum::<u64>();
-        let occ: Vec<u32> = v.occupancy.iter().flat_map(|w| [w.bits, w.rank]).collect();
+        let occ: Vec<u32> = v
+            .occupancy()
+            .iter()
+            .flat_map(|w| [w.bits, w.rank])
+            .collect();
         let want = format!(
             "{} {} {} {} {} {} children={}:{} occupancy={}:{} shafts={}:{} leaf_offsets={}:{} \
              leaf_tris={}:{} triangles={}:0",
@@ -198,17 +202,17 @@ for p in sys.argv[2:]:
             h.inner_nodes,
             h.leaves,
             h.leaf_refs,
-            v.children.len(),
-            sum(v.children),
+            v.children().len(),
+            sum(v.children()),
             occ.len(),
             sum(&occ),
-            v.shafts.len(),
-            sum(v.shafts),
-            v.leaf_offsets.len(),
-            sum(v.leaf_offsets),
-            v.leaf_tris.len(),
-            sum(v.leaf_tris),
-            9 * v.triangles.len(),
+            v.shafts().len(),
+            sum(v.shafts()),
+            v.leaf_offsets().len(),
+            sum(v.leaf_offsets()),
+            v.leaf_tris().len(),
+            sum(v.leaf_tris()),
+            9 * v.triangles().len(),
         );
         assert_eq!(*line, want, "{}", path.display());
     }

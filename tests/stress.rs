@@ -554,7 +554,7 @@ fn bake_placed(c: &BakeCase) -> Option<Baked> {
     };
     let m = scaled(&sol.mesh, s, off);
     let asset = bake_mesh(&m, c.n, c.depth);
-    let h = asset.header;
+    let h = asset.header();
     let fo = Vec3::from(h.frame_offset.map(|x| x as f32));
     let local = |p: Vec3| p - fo;
     let positions = m.positions.iter().map(|p| local(Vec3::from(*p))).collect();
@@ -662,7 +662,7 @@ fn inside_rays(name: &str, shapes: Vec<Shape>, cases: u32, seed: u64) {
             if a.is_none() || t.is_none() || !any {
                 // Rounding the placed mesh may leave a point near the
                 // surface outside: only a point inside the f32 mesh counts.
-                if winding(v.triangles, origin) == 0 {
+                if winding(v.triangles(), origin) == 0 {
                     outside.add(1);
                     continue;
                 }
@@ -680,7 +680,7 @@ fn inside_rays(name: &str, shapes: Vec<Shape>, cases: u32, seed: u64) {
                 ));
             }
             tally(
-                judge(v.triangles, &r, a, scale, closed),
+                judge(v.triangles(), &r, a, scale, closed),
                 [&ties, &touches, &mismatches],
                 || format!("{kind}: {r:?}"),
                 &mut failures,
@@ -754,7 +754,7 @@ fn boundary_plane_and_axis_rays_match_brute_force_and_f64() {
             return Ok(());
         };
         let v = b.asset.view();
-        let h = v.header;
+        let h = v.header();
         let (rmin, size) = (Vec3::from(h.root_min), h.root_size);
         let ls = Tracer::new(v, Accel::LineSpace);
         let tree = Tracer::new(v, Accel::Tree);
@@ -874,7 +874,7 @@ fn boundary_plane_and_axis_rays_match_brute_force_and_f64() {
                 continue;
             }
             tally(
-                judge(v.triangles, &r, a, scale, closed),
+                judge(v.triangles(), &r, a, scale, closed),
                 [&ties, &touches, &mismatches],
                 || format!("{kind}: {r:?}"),
                 &mut failures,
@@ -1142,7 +1142,7 @@ fn far_sheared_instances_keep_the_hits_of_brute_force() {
                     )
                 };
                 let asset = &scene.assets[scene.instances[i].asset as usize].asset;
-                let tri = &asset.view().triangles[b.prim as usize];
+                let tri = &asset.view().triangles()[b.prim as usize];
                 mt64(tri, lo, ld).filter(|&(_, u, v)| u > 1e-6 && v > 1e-6 && u + v < 1.0 - 1e-6)
             };
             let lost = want.and_then(|b| supported(&b)).is_some_and(|(t, _, _)| {
@@ -1746,7 +1746,7 @@ fn vertices_beyond_the_extent_limit_are_refused_and_inside_it_traced_exactly() {
     m.positions[93][1] = far;
     let asset = bake_mesh(&m, 2, 2);
     let v = asset.view();
-    let off = Vec3::from(v.header.frame_offset.map(|x| x as f32));
+    let off = Vec3::from(v.header().frame_offset.map(|x| x as f32));
     let mut rng = Rng(0x3_0002);
     let mut compared = 0;
     for _ in 0..2000 {
@@ -1858,7 +1858,7 @@ fn shadow_rays_from_spawn_points_never_self_intersect() {
             let mut failures = Vec::new();
             let boxes = world.tlas.instance_boxes();
             for (k, inst) in scene.instances.iter().enumerate() {
-                let tris = scene.assets[inst.asset as usize].asset.view().triangles;
+                let tris = scene.assets[inst.asset as usize].asset.view().triangles();
                 let size = (boxes[k].max - boxes[k].min).max_element();
                 for _ in 0..24 {
                     let t = &tris[rng.below(tris.len())];
@@ -2127,7 +2127,7 @@ fn fix_sections(b: &mut [u8]) {
 /// values themselves, written back with `write_bytes`.
 fn mutate_asset_data(rng: &mut Rng, asset: &Asset) -> Vec<u8> {
     let mut d = asset.to_data();
-    let mut h = asset.header;
+    let mut h = *asset.header();
     for _ in 0..1 + rng.below(3) {
         match rng.below(8) {
             0 => {
@@ -2179,9 +2179,9 @@ fn exercise(asset: &Asset, rng: &mut Rng) {
     // A file that passes every check answers like brute force over its own
     // triangles; any other may answer anything, but must not panic.
     let verified = linespace::verify::verify(asset).is_ok();
-    let _ = format::write_bytes(asset.header, &asset.to_data());
+    let _ = format::write_bytes(*asset.header(), &asset.to_data());
     let v = asset.view();
-    let h = v.header;
+    let h = v.header();
     let c = Vec3::from(h.root_min) + Vec3::splat(h.root_size * 0.5);
     let tracers = [Accel::LineSpace, Accel::Tree, Accel::Brute].map(|a| Tracer::new(v, a));
     for _ in 0..12 {

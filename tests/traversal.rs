@@ -19,7 +19,7 @@ fn on_triangle(
     h: Option<linespace::trace::Hit>,
 ) -> bool {
     let Some(h) = h else { return true };
-    let tri = &v.triangles[h.prim as usize];
+    let tri = &v.triangles()[h.prim as usize];
     let p = |k: usize| {
         glam::DVec3::new(
             tri[3 * k] as f64,
@@ -35,7 +35,7 @@ fn on_triangle(
     let tol = 8.0
         * f64::from(f32::EPSILON)
         * (r.origin.as_dvec3().length() + (r.dir.as_dvec3() * h.t as f64).length())
-        + 1e-5 * v.header.root_size as f64;
+        + 1e-5 * v.header().root_size as f64;
     let normal = (p(1) - p(0)).cross(p(2) - p(0)).normalize_or_zero();
     let cos = normal.dot(r.dir.as_dvec3().normalize()).abs().max(1e-3);
     h.t >= r.tmin && h.t <= r.tmax && (on_tri - on_ray).length() <= tol / cos
@@ -127,7 +127,7 @@ fn packets_match_one_by_one(name: &str, asset: &Asset, suite: &[(&str, Ray)]) {
     };
     let mut rays: Vec<Ray> = suite.iter().map(|(_, r)| *r).collect();
     rays.sort_by_key(key);
-    let h = asset.header;
+    let h = asset.header();
     let (lo, hi) = (Vec3::from(h.bounds_min), Vec3::from(h.bounds_max));
     rays.extend(linespace::probe::six_views(lo, hi, 96, 64));
     let bits = |h: &Option<linespace::trace::Hit>| {
@@ -257,7 +257,7 @@ fn batched_tests_match_one_by_one() {
             let pr = linespace::geom::Prepared::new(r.origin, r.dir).unwrap();
             let (tmin, tmax) = (pr.to_internal_t(r.tmin), pr.to_internal_t(r.tmax));
             let mut one: Option<(f32, u32, f32, f32)> = None;
-            for (i, tri) in v.triangles.iter().enumerate() {
+            for (i, tri) in v.triangles().iter().enumerate() {
                 let limit = one.map_or(tmax, |b| b.0);
                 if let Some((t, u, w)) = pr.intersect(tri, tmin, limit) {
                     if one.is_none_or(|b| t < b.0) {
@@ -288,7 +288,7 @@ fn batched_tests_match_one_by_one() {
         packets_match_one_by_one(&format!("knot n {n} d {d}"), &asset, &rays);
         // A refused ray among eight: its error in place, the others answered
         // one by one.
-        let h = asset.header;
+        let h = asset.header();
         let (lo, hi) = (Vec3::from(h.bounds_min), Vec3::from(h.bounds_max));
         let mut eight: Vec<Ray> = linespace::probe::camera_rays(lo, hi, 8, 1);
         eight[3].dir = Vec3::new(f32::NAN, 0.0, -1.0);

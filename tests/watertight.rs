@@ -14,7 +14,7 @@ use linespace::trace::{Accel, Ray, Tracer};
 fn check_closed(name: &str, m: &TriMesh, inside: &[Vec3], n: u32, depth: u32) -> usize {
     let asset = bake_mesh(m, n, depth);
     let v = asset.view();
-    let off = Vec3::from(v.header.frame_offset.map(|x| x as f32));
+    let off = Vec3::from(v.header().frame_offset.map(|x| x as f32));
     let tracer = Tracer::new(v, Accel::LineSpace);
     let mut targets: Vec<Vec3> = m.positions.iter().map(|p| Vec3::from(*p)).collect();
     let mut edges = HashSet::new();

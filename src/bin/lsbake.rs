@@ -368,9 +368,9 @@ fn info(file: &Path, json: bool) -> Result<String> {
     let t = Instant::now();
     let asset = Asset::open(file)?;
     let open_s = t.elapsed().as_secs_f64();
-    let h = asset.header;
+    let h = asset.header();
     let v = asset.view();
-    let levels: Vec<u32> = v.levels.iter().map(|l| l.count).collect();
+    let levels: Vec<u32> = v.levels().iter().map(|l| l.count).collect();
     let sections: Vec<(&str, u64)> = format::SECTION_NAMES
         .iter()
         .copied()

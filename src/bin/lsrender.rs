@@ -338,7 +338,7 @@ fn load_scene(path: &Path, args: &SceneArgs, quiet: bool) -> Result<Scene> {
              left out of its bake",
             a.origin.source.display(),
             a.origin.dropped_nonfinite,
-            a.asset.view().triangles.len()
+            a.asset.view().triangles().len()
         );
     }
     Ok(scene)
@@ -477,8 +477,8 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
     // Shadow rays walk the global bake in global mode, the assets in local.
     if let (Shadow::Shaft { level, .. }, false) = (a.shadows, mode == Mode::Brute) {
         let depth = match &global {
-            Some(g) => Some(g.baked.header.depth),
-            None => scene.assets.iter().map(|s| s.asset.header.depth).max(),
+            Some(g) => Some(g.baked.header().depth),
+            None => scene.assets.iter().map(|s| s.asset.header().depth).max(),
         };
         if let Some(d) = depth.filter(|&d| level >= d) {
             eprintln!(
@@ -582,7 +582,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         .iter()
         .enumerate()
         .map(|(k, sa)| {
-            let h = sa.asset.view().header;
+            let h = sa.asset.view().header();
             json!({
                 "gpu_bytes": gpu_memory.as_ref().map(|m| m.per_asset[k]),
                 "name": sa.name,
@@ -870,7 +870,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         })?;
     } else {
         let asset = Asset::open(target)?;
-        let offset = asset.view().header.frame_offset;
+        let offset = asset.view().header().frame_offset;
         // `tree` and `brute` are CPU-only walks; gpu_device says so.
         let walk = if accel == AccelArg::Local {
             Mode::Local

@@ -398,7 +398,8 @@ impl Tracer<'_> {
             if test == 0 {
                 continue;
             }
-            let tri = &v.triangles[prim as usize];
+            // SAFETY: `prim` is a leaf reference.
+            let tri = unsafe { crate::format::triangle_unchecked(v.triangles(), prim) };
             // Relative to each ray's origin, as in the single-ray test.
             let rel = |i: usize, axis: usize, o: F8| z8.splat_as(tri[3 * i + axis]) - o;
             let h = sheared_test(

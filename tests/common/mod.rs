@@ -140,16 +140,16 @@ pub fn assert_like_brute(t: &Tracer, r: &Ray, want: Option<Hit>, what: &str) {
 /// Ray families, each aimed at a way floating point or the structure can go wrong.
 pub fn ray_suite(asset: &Asset, per_kind: usize, seed: u64) -> Vec<(&'static str, Ray)> {
     let v = asset.view();
-    let h = v.header;
+    let h = v.header();
     let rmin = Vec3::from(h.root_min);
     let size = h.root_size;
     let c = rmin + Vec3::splat(size * 0.5);
     let tris: Vec<[Vec3; 3]> = v
-        .leaf_tris
+        .leaf_tris()
         .iter()
         .step_by(3)
         .map(|&t| {
-            let x = &v.triangles[t as usize];
+            let x = &v.triangles()[t as usize];
             [
                 Vec3::from_slice(&x[0..3]),
                 Vec3::from_slice(&x[3..6]),
