@@ -8,7 +8,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::format::{
-    self, occupancy_words, AssetData, AssetView, Header, MAX_DEPTH, MAX_N, MAX_RESOLUTION, MIN_N,
+    self, occupancy_words, AssetData, AssetView, Header, NodeWords, MAX_DEPTH, MAX_N,
+    MAX_RESOLUTION, MIN_N,
 };
 use crate::geom::triangle_is_valid;
 use crate::linespace::{shaft_count, shaft_words, MaskTable};
@@ -238,11 +239,12 @@ pub fn bake_in_memory(
 /// fields that describe a file (magic, version, archive, sections,
 /// checksums) are left zero.
 ///
-/// Its fields are private and checked as a file's are when it is made (see
-/// [`AssetView`]).
+/// Its fields are private, and its index arrays are checked as a file's are
+/// when it is made (see [`AssetView`]).
 pub struct Baked {
     header: Header,
     data: AssetData,
+    words: NodeWords,
 }
 
 impl Baked {
@@ -255,7 +257,7 @@ impl Baked {
     }
 
     pub fn view(&self) -> AssetView<'_> {
-        self.data.view(&self.header)
+        self.data.view(&self.header, self.words)
     }
 
     /// The arrays' bytes: what a file of it would hold, less its header,
@@ -460,7 +462,12 @@ fn build(
         estimated_peak_bytes: estimate,
         seconds,
     };
-    let baked = Baked { header, data };
+    let words = NodeWords::of(&header);
+    let baked = Baked {
+        header,
+        data,
+        words,
+    };
     baked
         .view()
         .check_indices()

@@ -170,7 +170,7 @@ impl AssetData {
     /// asset baked in memory (the global baseline) is walked without being
     /// archived, so without the archive's size limit. Only for the baker's
     /// own arrays (see [`AssetView`]), which it checks.
-    pub(crate) fn view<'a>(&'a self, header: &'a Header) -> AssetView<'a> {
+    pub(crate) fn view<'a>(&'a self, header: &'a Header, words: NodeWords) -> AssetView<'a> {
         AssetView {
             header,
             levels: &self.levels,
@@ -180,7 +180,7 @@ impl AssetData {
             leaf_offsets: &self.leaf_offsets,
             leaf_tris: &self.leaf_tris,
             triangles: &self.triangles,
-            shaft_words: header.shaft_words(),
+            words,
         }
     }
 }
@@ -229,6 +229,7 @@ pub struct Asset {
     backing: Backing,
     /// Private: [`Asset::view`] hands it out beside the arrays it describes.
     header: Header,
+    words: NodeWords,
 }
 
 impl std::fmt::Debug for Asset {
@@ -237,6 +238,23 @@ impl std::fmt::Debug for Asset {
             .field("bytes", &self.bytes().len())
             .field("header", &self.header)
             .finish()
+    }
+}
+
+/// Words per inner node of the occupancy and line-space arrays, computed
+/// once per asset: a view is made for each query.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NodeWords {
+    occupancy: usize,
+    shafts: usize,
+}
+
+impl NodeWords {
+    pub(crate) fn of(h: &Header) -> NodeWords {
+        NodeWords {
+            occupancy: h.occupancy_words(),
+            shafts: h.shaft_words(),
+        }
     }
 }
 
@@ -255,8 +273,7 @@ pub struct AssetView<'a> {
     leaf_offsets: &'a [u32],
     leaf_tris: &'a [u32],
     triangles: &'a [[f32; 9]],
-    /// `header.shaft_words()`, which the walk's lookups would recompute.
-    shaft_words: usize,
+    words: NodeWords,
 }
 
 impl<'a> AssetView<'a> {
@@ -302,6 +319,20 @@ impl<'a> AssetView<'a> {
         unsafe { *self.children.get_unchecked(node) }
     }
 
+    /// The occupancy word of inner node `node` holding child `lin`.
+    ///
+    /// # Safety
+    /// `node` must be below the header's inner node count and `lin` below
+    /// `n³`.
+    #[inline(always)]
+    pub(crate) unsafe fn occupancy_unchecked(&self, node: usize, lin: usize) -> OccWord {
+        let i = node * self.words.occupancy + (lin >> 5);
+        debug_assert!(lin < (self.header.n as usize).pow(3) && i < self.occupancy.len());
+        // SAFETY: `occupancy` holds `occupancy_words` words per inner node,
+        // enough for `n³` bits (checked).
+        unsafe { *self.occupancy.get_unchecked(i) }
+    }
+
     /// Bit `shaft` of inner node `node`'s line space.
     ///
     /// # Safety
@@ -309,7 +340,7 @@ impl<'a> AssetView<'a> {
     /// [`crate::linespace::shaft_count`] of its `n`.
     #[inline(always)]
     pub(crate) unsafe fn shaft_unchecked(&self, node: usize, shaft: usize) -> bool {
-        let i = node * self.shaft_words + (shaft >> 5);
+        let i = node * self.words.shafts + (shaft >> 5);
         debug_assert!(i < self.shafts.len());
         // SAFETY: `shafts` holds `shaft_words` words per inner node (checked).
         unsafe { *self.shafts.get_unchecked(i) >> (shaft & 31) & 1 != 0 }
@@ -492,7 +523,12 @@ impl Asset {
                 }
             }
         }
-        let asset = Asset { backing, header };
+        let words = NodeWords::of(&header);
+        let asset = Asset {
+            backing,
+            header,
+            words,
+        };
         {
             let archive = &asset.bytes()[off as usize..end as usize];
             let data = rkyv::access::<ArchivedAssetData, rancor::Error>(archive)
@@ -527,7 +563,7 @@ impl Asset {
                 leaf_offsets: native(data.leaf_offsets.as_slice()),
                 leaf_tris: native(data.leaf_tris.as_slice()),
                 triangles: native(data.triangles.as_slice()),
-                shaft_words: self.header.shaft_words(),
+                words: self.words,
             }
         }
     }

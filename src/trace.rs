@@ -217,7 +217,6 @@ pub struct Tracer<'a> {
     view: AssetView<'a>,
     n: u32,
     depth: usize,
-    wo: usize,
     ws: usize,
     root_min: Vec3,
     root_size: f32,
@@ -478,7 +477,8 @@ impl Width for Four {
         // Element by element: the batch was just written one element at a
         // time, and a wide load of it would wait for those stores.
         pr.intersect4(
-            // SAFETY: as for `Eight`.
+            // SAFETY: a batch holds leaf references or, in `brute`,
+            // indices below the triangle count.
             std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) }),
             tmin,
             tmax,
@@ -523,8 +523,7 @@ impl Width for Eight {
         axes: impl AxisOrder,
     ) -> LaneHits<[f32; 8]> {
         // Element by element, as `Four` does.
-        // SAFETY: a batch holds leaf references or, in `brute`, indices
-        // below the triangle count.
+        // SAFETY: a batch holds leaf references.
         let v = std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) });
         // SAFETY: an `Eight` exists only where the CPU runs AVX2.
         unsafe { pr.intersect8(v, tmin, tmax, axes) }
@@ -596,7 +595,6 @@ impl<'a> Tracer<'a> {
             view,
             n: h.n,
             depth: h.depth as usize,
-            wo: h.occupancy_words(),
             ws: h.shaft_words(),
             root_min: Vec3::from(h.root_min),
             root_size: h.root_size,
@@ -784,14 +782,18 @@ impl<'a> Tracer<'a> {
 
     /// The child of `node` in cell `lin` (`x + n·(y + n·z)`), if filled: a
     /// leaf's index at the deepest level, else an inner node's.
+    ///
+    /// # Safety
+    /// `node` must be an inner node (the root or a filled child of the
+    /// level above) and `lin` below `n³`.
     #[inline(always)]
-    fn child_at(&self, node: u32, lin: usize) -> Option<u32> {
-        // Checked: `lin` comes from the walk's floating-point cell indices.
-        let word = self.view.occupancy()[node as usize * self.wo + (lin >> 5)];
+    unsafe fn child_at(&self, node: u32, lin: usize) -> Option<u32> {
+        // SAFETY: the caller's.
+        let word = unsafe { self.view.occupancy_unchecked(node as usize, lin) };
         let b = 1u32 << (lin & 31);
         (word.bits & b != 0).then(|| {
-            // SAFETY: `node` is the root or a filled child of the level
-            // above: an inner node (the view's ranks are checked).
+            // SAFETY: the caller's `node`; the view's ranks are checked, so
+            // the result is a node of the next level or a leaf.
             let first = unsafe { self.view.first_child_unchecked(node as usize) };
             first + word.rank + (word.bits & (b - 1)).count_ones()
         })
@@ -1245,7 +1247,11 @@ impl<'a> Tracer<'a> {
             }
             let exhausted = left || t_exit > f.t_end;
             let mut pushed = false;
-            if let Some(child) = self.child_at(f.node, lin) {
+            // SAFETY: `f.node` is the root or a child pushed above the
+            // deepest level; `lin` is this frame's cell, whose coordinates
+            // `frame` clamped to 0..n and steps move by ±1 (a frame whose
+            // cell left the node is never visited again).
+            if let Some(child) = unsafe { self.child_at(f.node, lin) } {
                 if sp + 1 == self.depth {
                     if self.leaf::<ANY, L, W>(child as usize, s, &mut best, &mut mail, width) {
                         return best;

@@ -317,7 +317,10 @@ impl Tracer<'_> {
                         continue;
                     }
                     let lin = (s * sk + ca * sa + cb * sb) as usize;
-                    let Some(child) = self.child_at(node, lin) else {
+                    // SAFETY: `node` is the root or a child entered above
+                    // the deepest level; the cell's coordinates are clamped
+                    // to 0..n above.
+                    let Some(child) = (unsafe { self.child_at(node, lin) }) else {
                         continue;
                     };
                     if level + 1 == self.depth {
