@@ -11,7 +11,7 @@ use glam::Vec3;
 use linespace::bake::{self, human_bytes, Params};
 use linespace::format::Asset;
 use linespace::mesh;
-use linespace::trace::{Accel, Ray, Shadow, Tracer};
+use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
 
 use common::data;
@@ -254,7 +254,7 @@ fn main() {
         for (kind, rays, any) in [("camera", &cam, false), ("shadow", &shadow, true)] {
             let q = |t: &Tracer, r: &Ray| {
                 if any {
-                    t.occluded(r, Shadow::Exact).unwrap()
+                    t.any_hit(r).unwrap()
                 } else {
                     t.closest_hit(r).unwrap().is_some()
                 }

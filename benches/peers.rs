@@ -831,15 +831,6 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
     let mut rays = vec![];
     let mut agree = vec![];
     for (kind, rs) in [("camera", &cam), ("shadow", &shadow), ("diffuse", &diffuse)] {
-        // Our one-by-one any hit: shadow rays as shadow rays (walked back
-        // from the root's exit), the others as generic queries.
-        let any = |r: &Ray| {
-            if kind == "shadow" {
-                ours.occluded(r, Shadow::Exact).unwrap()
-            } else {
-                ours.any_hit(r).unwrap()
-            }
-        };
         // Agreement (untimed).
         let oc: Vec<_> = rs
             .par_iter()
@@ -847,7 +838,7 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
             .collect();
         let ec: Vec<_> = rs.par_iter().map(|r| embree.closest(r)).collect();
         let bc: Vec<_> = rs.par_iter().map(|r| obvhs.closest(r)).collect();
-        let oa: Vec<bool> = rs.par_iter().map(any).collect();
+        let oa: Vec<bool> = rs.par_iter().map(|r| ours.any_hit(r).unwrap()).collect();
         let ea: Vec<bool> = rs.par_iter().map(|r| embree.any(r)).collect();
         let ba: Vec<bool> = rs.par_iter().map(|r| obvhs.any(r)).collect();
         let hits = |v: &[Option<(u32, f32)>]| th(v.iter().filter(|h| h.is_some()).count());
@@ -873,7 +864,7 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
         // peers answer the same rays one at a time in both rows).
         let one_closest = each(|r: &Ray| ours.closest_hit(r).unwrap().is_some());
         let eight_closest = |c: &[Ray]| closest8(&ours, c).iter().flatten().count();
-        let one_any = each(any);
+        let one_any = each(|r: &Ray| ours.any_hit(r).unwrap());
         let eight_any = |c: &[Ray]| any8(&ours, c).into_iter().filter(|&b| b).count();
         type Query<'q> = &'q (dyn Fn(&[Ray]) -> usize + Sync);
         let queries: [(&str, bool, Query); 4] = [
@@ -924,7 +915,7 @@ fn run_scene(name: &str, file: &str, p: Params, quick: bool, quality: Quality) -
     let approx = ours.with_solid(&solid);
     let exact: Vec<bool> = shadow
         .par_iter()
-        .map(|r| ours.occluded(r, Shadow::Exact).unwrap())
+        .map(|r| ours.any_hit(r).unwrap())
         .collect();
     let reference = shaded(&shading, &exact, w, h);
     let deepest = p.depth - 1;

@@ -12,11 +12,10 @@
 //! Exact walks start and end where the line crosses the mesh's bounds
 //! (widened past the position error): a ray that hits a flat mesh steps
 //! straight into the cell it hits, not through the empty cells before it.
-//! An exact any hit needs no order: a shadow ray ([`Tracer::occluded`])
-//! that leaves the root from inside is walked from the root's exit back to
-//! its start, which meets an occluder's near side before the cells of the
-//! surface the ray leaves; other any hits ([`Tracer::any_hit`]) walk
-//! forwards, meeting what lies near their origin first.
+//! An exact any hit needs no order: a segment that leaves the root from
+//! inside (a shadow ray) is walked from the root's exit back to its start,
+//! which meets an occluder's near side before the cells of the surface the
+//! ray leaves.
 //!
 //! [`Tracer::closest_hits`] and [`Tracer::any_hits`] trace runs of eight
 //! neighbouring rays as one packet where the CPU runs x86-64-v3 (`packet`),
@@ -290,16 +289,14 @@ const BOUNDS_PAD: f64 = 1.0 / 131_072.0;
 /// Triangle arrays smaller than this stay in cache between rays.
 const PREFETCH_FROM: usize = 1 << 18;
 
-/// How an any-hit walk may answer: early (see [`Shadow`]), "blocked" at a
+/// Early answers a shadow walk may give (see [`Shadow`]): "blocked" at a
 /// filled shaft of depth >= `level` entered beyond internal `t`, or at a
-/// solid root shaft entered beyond it; and, where it is exact, whether it
-/// may walk `back` from the root's exit (see [`Tracer::occluded`]).
+/// solid root shaft entered beyond it.
 #[derive(Clone, Copy)]
 struct Early<'b> {
     level: usize,
     t: f32,
     root_solid: Option<&'b [u32]>,
-    back: bool,
 }
 
 impl Early<'_> {
@@ -307,7 +304,6 @@ impl Early<'_> {
         level: usize::MAX,
         t: f32::INFINITY,
         root_solid: None,
-        back: false,
     };
 }
 
@@ -700,43 +696,25 @@ impl<'a> Tracer<'a> {
         0
     }
 
-    /// Whether anything lies on the ray, for queries whose blocker may lie
-    /// anywhere (ambient occlusion, a bounce's visibility): walked forwards,
-    /// which meets a blocker near the origin first. Shadow rays towards a
-    /// light get the same answer sooner from [`Self::occluded`].
     pub fn any_hit(&self, ray: &Ray) -> Result<bool, RayError> {
-        self.any(ray, Shadow::Exact, false)
+        self.occluded(ray, Shadow::Exact)
     }
 
-    /// Whether a shadow ray towards a light is blocked: exactly, or blocked
-    /// early as `shadow` allows (brute force and the plain tree walk are
-    /// always exact). An exact segment that starts inside the root (on a
-    /// surface) and leaves it is walked back from the root's exit, since
-    /// what blocks a light seldom lies next to the lit surface (see
-    /// `walk_with`).
+    /// Any hit, or blocked early as `shadow` allows (brute force and the
+    /// plain tree walk are always exact).
     pub fn occluded(&self, ray: &Ray, shadow: Shadow) -> Result<bool, RayError> {
-        self.any(ray, shadow, true)
-    }
-
-    /// [`Self::any_hit`] and [`Self::occluded`]; `back` lets an exact walk
-    /// go back from the root's exit.
-    fn any(&self, ray: &Ray, shadow: Shadow, back: bool) -> Result<bool, RayError> {
         let s = setup(ray)?;
         let per_t = 1.0 / s.pr.dir.length();
-        let exact = Early {
-            back,
-            ..Early::NONE
-        };
         Ok(match self.accel {
             Accel::Brute => self.brute::<true>(&s),
-            Accel::Tree => self.walk::<true>(&s, exact),
+            Accel::Tree => self.walk::<true>(&s, Early::NONE),
             Accel::LineSpace => {
                 let early = match shadow {
-                    Shadow::Exact => exact,
+                    Shadow::Exact => Early::NONE,
                     Shadow::Shaft { level, near } => Early {
                         level: level as usize,
                         t: near * self.root_size / (self.n as f32).powi(level as i32) * per_t,
-                        ..Early::NONE
+                        root_solid: None,
                     },
                     Shadow::Solid { near } => Early {
                         t: near * self.root_size * per_t,
@@ -1141,17 +1119,16 @@ impl<'a> Tracer<'a> {
         let mut w = Walk::new();
         let mut st = self.start(&mut w, &line, exact)?;
         let mut reversed = false;
-        // An exact any hit may visit the cells in either order. Where the
-        // caller allows (shadow rays), a segment that starts inside the root
-        // (leaving a surface) and leaves it is walked from the root's exit
-        // back to its start: from
+        // An exact any hit may visit the cells in either order. A segment
+        // that starts inside the root (a shadow ray leaving a surface) and
+        // leaves it is walked from the root's exit back to its start: from
         // outside, the first filled shaft usually holds the occluder's near
         // side, while from the start the walk first crosses every cell of
         // the surface it leaves. Triangles are still tested with the
         // caller's ray. The far point is on the caller's line (in double
         // precision; the origin is near the root, so the product and sum
         // carry a few ulps of the root size, like any origin there).
-        if ANY && early.back && exact && st.t_shift == 0.0 && st.from_inside && st.to_exit {
+        if ANY && exact && st.t_shift == 0.0 && st.from_inside && st.to_exit {
             let t = st.t_far;
             let back = Line {
                 origin: (line.origin.as_dvec3() + line.dir.as_dvec3() * f64::from(t)).as_vec3(),

@@ -15,7 +15,7 @@ use crate::format::Asset;
 use crate::mesh::TriMesh;
 use crate::probe;
 use crate::rays::{parse_ray, RayLine};
-use crate::trace::{Accel, Ray, Shadow, Tracer};
+use crate::trace::{Accel, Ray, Tracer};
 
 /// The settings tried when none are given: resolutions `n^d` from 64 to 343.
 pub const CANDIDATES: [Params; 7] = [
@@ -231,7 +231,7 @@ pub fn tune(
                 blocked_out.iter().filter(|b| matches!(b, Ok(true))).count()
             } else {
                 (shadow.iter())
-                    .filter(|r| matches!(t.occluded(r, Shadow::Exact), Ok(true)))
+                    .filter(|r| matches!(t.any_hit(r), Ok(true)))
                     .count()
             };
             let end = Instant::now();

@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use glam::Vec3;
 use linespace::format::Asset;
-use linespace::trace::{Accel, Ray, Shadow, Tracer};
+use linespace::trace::{Accel, Ray, Tracer};
 use rayon::prelude::*;
 
 /// The hit's `t` and barycentrics name the same point, within the ray's
@@ -70,22 +70,14 @@ fn check(name: &str, asset: &Asset, per_kind: usize, seed: u64) -> usize {
                     b.any_hit(r).unwrap(),
                     "{kind}: {r:?}"
                 );
-                assert_eq!(
-                    t.occluded(r, Shadow::Exact).unwrap(),
-                    b.occluded(r, Shadow::Exact).unwrap(),
-                    "{kind}: {r:?}: walked as a shadow ray"
-                );
             }
             // The same triangle is tested with the same ray in every walk and
             // in brute force: its `t` and barycentrics agree bit for bit.
             let differs = |h| !same_hit(h, reference) || bits(h) != bits(reference);
             let a = differs(hit);
             let t = differs(tree.closest_hit(r).unwrap());
-            // Any hits walked forwards and, as shadow rays, back.
-            let any = [&ls, &tree].iter().any(|t| {
-                t.any_hit(r).unwrap() != reference.is_some()
-                    || t.occluded(r, Shadow::Exact).unwrap() != reference.is_some()
-            });
+            let any = ls.any_hit(r).unwrap() != reference.is_some()
+                || tree.any_hit(r).unwrap() != reference.is_some();
             // Grazing hits have ill-conditioned t and barycentrics.
             let placed = *kind == "grazing" || on_triangle(&v, r, reference);
             (a, t || !placed, any)

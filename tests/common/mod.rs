@@ -135,11 +135,6 @@ pub fn assert_like_brute(t: &Tracer, r: &Ray, want: Option<Hit>, what: &str) {
         want.is_some(),
         "{what}: any hit of {r:?}"
     );
-    assert_eq!(
-        t.occluded(r, Shadow::Exact).unwrap(),
-        want.is_some(),
-        "{what}: {r:?} as a shadow ray"
-    );
 }
 
 /// Ray families, each aimed at a way floating point or the structure can go wrong.
