@@ -133,7 +133,7 @@ fn prepare(src: &Path, p: Params) -> MeshInfo {
             .unwrap_or_else(|e| panic!("baking {}: {e:#}", src.display()));
         bake_seconds = o.bake_seconds;
     }
-    let h = asset.view().header();
+    let h = asset.header();
     let off = DVec3::from(h.frame_offset);
     let lo = DVec3::from(h.bounds_min.map(f64::from)) + off;
     let hi = DVec3::from(h.bounds_max.map(f64::from)) + off;
@@ -794,7 +794,7 @@ fn tradeoff(quick: bool) {
             let path = write_scene(tmp.path(), &format!("{name}-n{n}d{d}.ron"), &make(n, d));
             let mut scene = load(&path);
             for a in &scene.assets {
-                let h = a.asset.view().header();
+                let h = a.asset.header();
                 assert_eq!((h.n, h.depth), (n, d), "scene variant not rewritten");
             }
             scene.camera.width = res.0;

@@ -626,6 +626,11 @@ impl<'a> Tracer<'a> {
         self.n
     }
 
+    /// The asset this tracer walks.
+    pub fn view(&self) -> AssetView<'a> {
+        self.view
+    }
+
     pub fn closest_hit(&self, ray: &Ray) -> Result<Option<Hit>, RayError> {
         let s = setup(ray)?;
         let best = match self.accel {

@@ -842,7 +842,7 @@ fn gltf_gpu_instancing_makes_instances() {
     let flat = linespace::mesh::load(&path).unwrap();
     assert_eq!(flat.triangles.len(), 3 * 4);
     // Where each instance puts the source origin (its placement is f32).
-    let off = glam::DVec3::from(scene.assets[0].asset.view().header().frame_offset);
+    let off = glam::DVec3::from(scene.assets[0].asset.header().frame_offset);
     let at: Vec<glam::DVec3> = scene
         .placed
         .iter()
@@ -908,7 +908,7 @@ fn gltf_mesh_bakes_never_stand_in_for_each_other() {
     let counts: Vec<u32> = scene
         .assets
         .iter()
-        .map(|a| a.asset.view().header().triangle_count)
+        .map(|a| a.asset.header().triangle_count)
         .collect();
     let files: Vec<PathBuf> = scene.assets.iter().map(|a| a.origin.path.clone()).collect();
     drop(scene);
@@ -918,7 +918,7 @@ fn gltf_mesh_bakes_never_stand_in_for_each_other() {
     let now: Vec<u32> = again
         .assets
         .iter()
-        .map(|a| a.asset.view().header().triangle_count)
+        .map(|a| a.asset.header().triangle_count)
         .collect();
     assert_eq!(now, counts);
     let lines = Scene::load(&dir.path().join("lines.gltf"), &beside, &mut |_| {}).unwrap();

@@ -582,7 +582,7 @@ fn render_scene(path: &Path, a: &RenderArgs) -> Result<()> {
         .iter()
         .enumerate()
         .map(|(k, sa)| {
-            let h = sa.asset.view().header();
+            let h = sa.asset.header();
             json!({
                 "gpu_bytes": gpu_memory.as_ref().map(|m| m.per_asset[k]),
                 "name": sa.name,
@@ -870,7 +870,7 @@ fn rays(target: &Path, any_hit: bool, accel: AccelArg, frame: f64, args: &SceneA
         })?;
     } else {
         let asset = Asset::open(target)?;
-        let offset = asset.view().header().frame_offset;
+        let offset = asset.header().frame_offset;
         // `tree` and `brute` are CPU-only walks; gpu_device says so.
         let walk = if accel == AccelArg::Local {
             Mode::Local

@@ -128,7 +128,7 @@ impl GpuScene {
             let file = ctx
                 .upload(&sa.name, bytes)
                 .with_context(|| format!("uploading asset {}", sa.name))?;
-            let h = sa.asset.view().header();
+            let h = sa.asset.header();
             // Device address of section `k`; the shader reads 4-byte records.
             let at = |k: usize| -> Result<u64> {
                 let off = h.sections[k].offset;

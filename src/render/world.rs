@@ -118,7 +118,7 @@ fn boxes(scene: &Scene, placed: &[Placed]) -> (Vec<Aabb>, f32) {
             let asset = &scene.assets[i.asset as usize].asset;
             let m = p.to_world();
             let b = p.world_box_by(asset, &m);
-            let h = asset.view().header();
+            let h = asset.header();
             let m_local = Vec3::from(h.bounds_min)
                 .abs()
                 .max(Vec3::from(h.bounds_max).abs());
@@ -396,7 +396,7 @@ impl<'a> World<'a> {
         // t along `d / scale` is t along `d` times `scale` (exact: a power of two).
         let scale = 2f64.powi(m.log2().floor() as i32);
         let d = d / scale;
-        let h = self.asset_of(i).view().header();
+        let h = self.asset_of(i).header();
         let lo = Vec3::from(h.root_min).as_dvec3();
         let hi = lo + f64::from(h.root_size);
         // Hits must have a world `t` that f32 can hold.
@@ -748,7 +748,8 @@ impl<'a> World<'a> {
     /// geometric normal in the world.
     pub fn triangle(&self, hit: &SceneHit) -> ([Vec3; 3], Vec3) {
         let i = hit.instance as usize;
-        let t = &self.asset_of(i).view().triangles()[hit.prim as usize];
+        let asset = self.scene.instances[i].asset as usize;
+        let t = &self.tracers[asset].view().triangles()[hit.prim as usize];
         let local = [
             Vec3::new(t[0], t[1], t[2]),
             Vec3::new(t[3], t[4], t[5]),

@@ -114,7 +114,7 @@ pub fn resolve_part(
         let t = Instant::now();
         // Anything but a valid regular file (a pipe too) is no bake.
         if let Ok(asset) = Asset::open(c) {
-            let h = asset.view().header();
+            let h = asset.header();
             if h.source_hash == hash && h.n == params.n && h.depth == params.depth {
                 return Ok((
                     asset,

@@ -125,7 +125,7 @@ impl Scene {
     /// the instance transform cancels the offset), without lights: for ray
     /// queries shifted into that frame, as the asset's CPU queries are.
     pub fn of_asset(path: &Path, asset: Asset) -> Scene {
-        let offset = DVec3::from(asset.view().header().frame_offset);
+        let offset = DVec3::from(asset.header().frame_offset);
         let placed = vec![Placed::new(&asset, DAffine3::from_translation(-offset))
             .expect("a translation by the asset's own offset is in range")];
         let name = path
@@ -305,7 +305,7 @@ impl Scene {
             } as u32;
             let transform = transform(&inst.transform).map_err(|e| anyhow::anyhow!(at(&e)))?;
             let a = &assets[asset as usize].asset;
-            let h = a.view().header();
+            let h = a.header();
             let center = (Vec3::from(h.bounds_min) + Vec3::from(h.bounds_max)).as_dvec3() * 0.5
                 + DVec3::from(h.frame_offset);
             let motion = inst

@@ -23,7 +23,7 @@ pub struct Placed {
 /// Source → world `m` with the asset's frame offset folded in: asset frame →
 /// world.
 pub fn asset_to_world(asset: &Asset, m: DAffine3) -> DAffine3 {
-    m * DAffine3::from_translation(DVec3::from(asset.view().header().frame_offset))
+    m * DAffine3::from_translation(DVec3::from(asset.header().frame_offset))
 }
 
 impl Placed {
@@ -75,7 +75,7 @@ impl Placed {
     /// [`Placed::world_box`] with [`Placed::to_world`] `m` given (an f64
     /// inverse, made once per instance and frame).
     pub(crate) fn world_box_by(&self, asset: &Asset, m: &DAffine3) -> Aabb {
-        let h = asset.view().header();
+        let h = asset.header();
         let (lo, hi) = (
             DVec3::from(h.bounds_min.map(f64::from)),
             DVec3::from(h.bounds_max.map(f64::from)),
