@@ -227,7 +227,8 @@ impl Backing {
 /// An opened, validated asset.
 pub struct Asset {
     backing: Backing,
-    /// Private: [`Asset::view`] hands it out beside the arrays it describes.
+    /// Private, so that it cannot be changed to disagree with the arrays it
+    /// describes (their checks assumed it).
     header: Header,
     words: NodeWords,
 }
@@ -304,9 +305,9 @@ impl<'a> AssetView<'a> {
         self.triangles
     }
 
-    // Reads without bounds checks for the walk's innermost steps (about 2%
-    // of a dynamic scene's instructions). Each index they take comes from
-    // the checked arrays themselves.
+    // Reads without bounds checks for the walk's innermost steps (about 3%
+    // of a reusing dynamic frame's instructions). Each index they take
+    // comes from the checked arrays themselves.
 
     /// `children()[node]`.
     ///
