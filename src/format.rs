@@ -403,6 +403,32 @@ pub fn is_lsb_path(path: &Path) -> bool {
 #[cfg(target_os = "linux")]
 const READ_AHEAD: usize = 128 << 10;
 
+/// Whether every page of `map[start..start + len]` is in the page cache
+/// (`mincore`; `false` where it cannot tell).
+#[cfg(target_os = "linux")]
+fn resident(map: &memmap2::Mmap, start: usize, len: usize) -> bool {
+    // SAFETY: `sysconf` has no preconditions.
+    let page = match unsafe { libc::sysconf(libc::_SC_PAGESIZE) } {
+        p if p > 0 => p as usize,
+        _ => return false,
+    };
+    // The map starts on a page boundary, so the range's pages start at a
+    // multiple of `page` from it.
+    let first = start / page * page;
+    let pages = (start + len - first).div_ceil(page);
+    let mut vec = vec![0u8; pages];
+    // SAFETY: the range lies within the map (page-aligned start, length up
+    // to the map's last page) and `vec` holds one byte per page.
+    let r = unsafe {
+        libc::mincore(
+            map.as_ptr().add(first) as *mut libc::c_void,
+            start + len - first,
+            vec.as_mut_ptr(),
+        )
+    };
+    r == 0 && vec.iter().all(|&b| b & 1 != 0)
+}
+
 impl Asset {
     /// Maps and validates a file. Opening reads the header, rkyv's structural
     /// check, and the index arrays (children, occupancy, leaf offsets and leaf
@@ -515,10 +541,14 @@ impl Asset {
                 let stop = (s[last].offset.saturating_add(s[last].len)).min(end) as usize;
                 if stop > start {
                     // The kernel reads ahead at most a device's worth (often
-                    // 128 KiB) per call, so the range is asked for in pieces.
-                    for at in (start..stop).step_by(READ_AHEAD) {
-                        let len = READ_AHEAD.min(stop - at);
-                        let _ = map.advise_range(memmap2::Advice::WillNeed, at, len);
+                    // 128 KiB) per call, so the range is asked for in pieces;
+                    // not where it is in the page cache already (about 80
+                    // calls for the dragon that a warm open does not need).
+                    if !resident(map, start, stop - start) {
+                        for at in (start..stop).step_by(READ_AHEAD) {
+                            let len = READ_AHEAD.min(stop - at);
+                            let _ = map.advise_range(memmap2::Advice::WillNeed, at, len);
+                        }
                     }
                     let _ = map.advise_range(memmap2::Advice::PopulateRead, start, stop - start);
                 }
