@@ -216,7 +216,6 @@ pub struct Tracer<'a> {
     view: AssetView<'a>,
     n: u32,
     depth: usize,
-    ws: usize,
     root_min: Vec3,
     root_size: f32,
     accel: Accel,
@@ -377,7 +376,10 @@ type Best = Option<(f32, u32, f32, f32)>;
 
 /// How a walk tests its leaves, chosen per asset by their mean size.
 trait LeafTests {
-    fn test<const ANY: bool, W: Width>(
+    /// # Safety
+    /// Every entry of `list` must be below `t`'s triangle count (a leaf's
+    /// list of `t`'s asset).
+    unsafe fn test<const ANY: bool, W: Width>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
@@ -392,7 +394,7 @@ struct SmallLeaves;
 
 impl LeafTests for SmallLeaves {
     #[inline(always)]
-    fn test<const ANY: bool, W: Width>(
+    unsafe fn test<const ANY: bool, W: Width>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
@@ -400,7 +402,8 @@ impl LeafTests for SmallLeaves {
         mail: &mut Mailbox,
         width: W,
     ) -> bool {
-        t.leaf_loop::<ANY, W>(list, s, best, mail, s.pr.axis_order(), width)
+        // SAFETY: the caller's `list`.
+        unsafe { t.leaf_loop::<ANY, W>(list, s, best, mail, s.pr.axis_order(), width) }
     }
 }
 
@@ -410,7 +413,7 @@ struct LargeLeaves;
 
 impl LeafTests for LargeLeaves {
     #[inline(always)]
-    fn test<const ANY: bool, W: Width>(
+    unsafe fn test<const ANY: bool, W: Width>(
         t: &Tracer<'_>,
         list: &[u32],
         s: &Setup,
@@ -421,10 +424,11 @@ impl LeafTests for LargeLeaves {
         #[cfg(target_arch = "x86_64")]
         if W::V3 {
             // SAFETY: only `Eight` sets `V3`, and one exists only where the
-            // CPU has `runs_v3`'s features.
+            // CPU has `runs_v3`'s features; the caller's `list`.
             return unsafe { t.large_leaf_v3::<ANY>(list, s, best, mail) };
         }
-        t.large_leaf_base::<ANY>(list, s, best, mail)
+        // SAFETY: the caller's `list`.
+        unsafe { t.large_leaf_base::<ANY>(list, s, best, mail) }
     }
 }
 
@@ -441,7 +445,10 @@ trait Width: Copy {
     type Array: std::ops::Index<usize, Output = f32>;
     /// The tests of the first [`Self::N`] triangles of `batch` (see
     /// [`Prepared::intersect4`]).
-    fn intersect(
+    ///
+    /// # Safety
+    /// Those entries must be below `tris.len()`.
+    unsafe fn intersect(
         self,
         pr: &Prepared,
         tris: &[[f32; 9]],
@@ -461,7 +468,7 @@ impl Width for Four {
     const V3: bool = false;
     type Array = [f32; 4];
     #[inline(always)]
-    fn intersect(
+    unsafe fn intersect(
         self,
         pr: &Prepared,
         tris: &[[f32; 9]],
@@ -473,8 +480,7 @@ impl Width for Four {
         // Element by element: the batch was just written one element at a
         // time, and a wide load of it would wait for those stores.
         pr.intersect4(
-            // SAFETY: a batch holds leaf references or, in `brute`,
-            // indices below the triangle count.
+            // SAFETY: the caller's.
             std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) }),
             tmin,
             tmax,
@@ -509,7 +515,7 @@ impl Width for Eight {
     const V3: bool = true;
     type Array = [f32; 8];
     #[inline(always)]
-    fn intersect(
+    unsafe fn intersect(
         self,
         pr: &Prepared,
         tris: &[[f32; 9]],
@@ -519,7 +525,7 @@ impl Width for Eight {
         axes: impl AxisOrder,
     ) -> LaneHits<[f32; 8]> {
         // Element by element, as `Four` does.
-        // SAFETY: a batch holds leaf references.
+        // SAFETY: the caller's.
         let v = std::array::from_fn(|j| unsafe { triangle_unchecked(tris, batch[j]) });
         // SAFETY: an `Eight` exists only where the CPU runs AVX2.
         unsafe { pr.intersect8(v, tmin, tmax, axes) }
@@ -591,7 +597,6 @@ impl<'a> Tracer<'a> {
             view,
             n: h.n,
             depth: h.depth as usize,
-            ws: h.shaft_words(),
             root_min: Vec3::from(h.root_min),
             root_size: h.root_size,
             accel,
@@ -739,7 +744,10 @@ impl<'a> Tracer<'a> {
         for first in (0..count).step_by(Four::N) {
             // A short last batch repeats the last triangle.
             let batch = std::array::from_fn(|j| (first + j as u32).min(count - 1));
-            if self.test_batch::<ANY, Four>(&batch, s, &mut best, s.pr.axis_order(), Four) {
+            // SAFETY: every index is below `count`.
+            if unsafe {
+                self.test_batch::<ANY, Four>(&batch, s, &mut best, s.pr.axis_order(), Four)
+            } {
                 break;
             }
         }
@@ -750,8 +758,11 @@ impl<'a> Tracer<'a> {
     /// Triangles span several leaves; `mail` remembers the last few tested so
     /// that a ray does not test one twice in a row of cells (a repeat test
     /// could not change the answer: `tmax` only shrinks).
+    ///
+    /// # Safety
+    /// `leaf` must be below the asset's leaf count.
     #[inline(always)]
-    fn leaf<const ANY: bool, L: LeafTests, W: Width>(
+    unsafe fn leaf<const ANY: bool, L: LeafTests, W: Width>(
         &self,
         leaf: usize,
         s: &Setup,
@@ -759,8 +770,9 @@ impl<'a> Tracer<'a> {
         mail: &mut Mailbox,
         width: W,
     ) -> bool {
-        let list = self.leaf_list(leaf);
-        L::test::<ANY, W>(self, list, s, best, mail, width)
+        // SAFETY: the caller's `leaf`; a leaf's list holds references below
+        // the triangle count (checked).
+        unsafe { L::test::<ANY, W>(self, self.leaf_list(leaf), s, best, mail, width) }
     }
 
     /// The child of `node` in cell `lin` (`x + n·(y + n·z)`), if filled: a
@@ -783,10 +795,12 @@ impl<'a> Tracer<'a> {
     }
 
     /// A leaf's triangle references, their triangles' prefetch asked for.
+    ///
+    /// # Safety
+    /// `leaf` must be below the asset's leaf count.
     #[inline(always)]
-    fn leaf_list(&self, leaf: usize) -> &'a [u32] {
-        // SAFETY: `leaf` is a filled child of the deepest inner level: a
-        // leaf (the view's ranks are checked).
+    unsafe fn leaf_list(&self, leaf: usize) -> &'a [u32] {
+        // SAFETY: the caller's.
         let list = unsafe { self.view.leaf_unchecked(leaf) };
         if self.prefetch {
             prefetch_triangles(self.view.triangles(), list);
@@ -795,8 +809,11 @@ impl<'a> Tracer<'a> {
     }
 
     /// [`LargeLeaves`]' tests of `list`: compiled once per axis order.
+    ///
+    /// # Safety
+    /// As [`LeafTests::test`]'s.
     #[inline(always)]
-    fn large_leaf<const ANY: bool, W: Width>(
+    unsafe fn large_leaf<const ANY: bool, W: Width>(
         &self,
         list: &[u32],
         s: &Setup,
@@ -804,20 +821,26 @@ impl<'a> Tracer<'a> {
         mail: &mut Mailbox,
         width: W,
     ) -> bool {
-        with_axes!(s.pr, |axes| self
-            .leaf_loop::<ANY, W>(list, s, best, mail, axes, width))
+        // SAFETY: the caller's `list`.
+        with_axes!(s.pr, |axes| unsafe {
+            self.leaf_loop::<ANY, W>(list, s, best, mail, axes, width)
+        })
     }
 
     /// [`Self::large_leaf`] for the build's target, out of line.
+    ///
+    /// # Safety
+    /// As [`LeafTests::test`]'s.
     #[inline(never)]
-    fn large_leaf_base<const ANY: bool>(
+    unsafe fn large_leaf_base<const ANY: bool>(
         &self,
         list: &[u32],
         s: &Setup,
         best: &mut Best,
         mail: &mut Mailbox,
     ) -> bool {
-        self.large_leaf::<ANY, Four>(list, s, best, mail, Four)
+        // SAFETY: the caller's `list`.
+        unsafe { self.large_leaf::<ANY, Four>(list, s, best, mail, Four) }
     }
 
     /// [`Self::large_leaf`] compiled for x86-64-v3, out of line.
@@ -833,15 +856,19 @@ impl<'a> Tracer<'a> {
     ) -> bool {
         // SAFETY: this function runs only where the CPU has these features.
         let eight = unsafe { Eight::new() };
-        self.large_leaf::<ANY, Eight>(list, s, best, mail, eight)
+        // SAFETY: the caller's `list`.
+        unsafe { self.large_leaf::<ANY, Eight>(list, s, best, mail, eight) }
     }
 
     /// The triangle tests of one leaf's `list`, with the ray's axis order,
     /// [`Width::N`] at a time (see [`Prepared::intersect4`]). A short last
     /// batch repeats its last triangle; one of at most four is tested four
     /// wide, which costs less than eight lanes.
+    ///
+    /// # Safety
+    /// As [`LeafTests::test`]'s.
     #[inline(always)]
-    fn leaf_loop<const ANY: bool, W: Width>(
+    unsafe fn leaf_loop<const ANY: bool, W: Width>(
         &self,
         list: &[u32],
         s: &Setup,
@@ -858,8 +885,9 @@ impl<'a> Tracer<'a> {
             }
             batch[k] = prim;
             k += 1;
+            // SAFETY (the three tests): a batch holds entries of `list`.
             if k == W::N {
-                if self.test_batch::<ANY, W>(&batch, s, best, axes, width) {
+                if unsafe { self.test_batch::<ANY, W>(&batch, s, best, axes, width) } {
                     return true;
                 }
                 k = 0;
@@ -871,17 +899,21 @@ impl<'a> Tracer<'a> {
         let last = batch[k - 1];
         if W::N > Four::N && k <= Four::N {
             batch[k..Four::N].fill(last);
-            return self.test_batch::<ANY, Four>(&batch, s, best, axes, Four);
+            return unsafe { self.test_batch::<ANY, Four>(&batch, s, best, axes, Four) };
         }
         batch[k..W::N].fill(last);
-        self.test_batch::<ANY, W>(&batch, s, best, axes, width)
+        unsafe { self.test_batch::<ANY, W>(&batch, s, best, axes, width) }
     }
 
     /// Tests `batch`'s triangles together, keeping the closest hit (ties:
     /// lowest index); all are tested against the `tmax` of the batch's
     /// start, which picks the same hit as testing them one by one.
+    ///
+    /// # Safety
+    /// The first [`Width::N`] entries of `batch` must be below the
+    /// triangle count.
     #[inline(always)]
-    fn test_batch<const ANY: bool, W: Width>(
+    unsafe fn test_batch<const ANY: bool, W: Width>(
         &self,
         batch: &[u32; MAX_BATCH],
         s: &Setup,
@@ -890,7 +922,8 @@ impl<'a> Tracer<'a> {
         width: W,
     ) -> bool {
         let tmax = best.map_or(s.tmax, |b| b.0);
-        let h = width.intersect(&s.pr, self.view.triangles(), batch, s.tmin, tmax, axes);
+        // SAFETY: the caller's.
+        let h = unsafe { width.intersect(&s.pr, self.view.triangles(), batch, s.tmin, tmax, axes) };
         let mut hits = h.hits;
         while hits != 0 {
             let j = hits.trailing_zeros() as usize;
@@ -937,9 +970,12 @@ impl<'a> Tracer<'a> {
 
     /// Whether `node`'s line space may hold geometry on the chord (see
     /// [`Self::shaft_at`]); an untrusted lookup answers "filled".
+    ///
+    /// # Safety
+    /// `node` must be an inner node.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn shaft_filled(
+    unsafe fn shaft_filled(
         &self,
         w: &Walk,
         level: usize,
@@ -952,8 +988,8 @@ impl<'a> Tracer<'a> {
     ) -> bool {
         self.shaft_at(w, level, base, t_near, a_in, t_far, a_out)
             .is_none_or(|s| {
-                // SAFETY: `node` is an inner node (a filled child above the
-                // deepest level) and `shaft_index` below `shaft_count(n)`.
+                // SAFETY: the caller's `node`; `shaft_index` is below
+                // `shaft_count(n)`.
                 unsafe { self.view.shaft_unchecked(node as usize, s) }
             })
     }
@@ -1149,7 +1185,8 @@ impl<'a> Tracer<'a> {
         let (t_shift, t_start, t_end) = (st.t_shift, st.t_start, st.t_end);
         if use_ls {
             let root = self.shaft_at(w, 0, &st.base0, st.t_near, st.a_in, st.t_far, st.a_out);
-            if root.is_some_and(|r| !bit(&self.view.shafts()[..self.ws], r)) {
+            // SAFETY: node 0 is the root, an inner node.
+            if root.is_some_and(|r| !unsafe { self.view.shaft_unchecked(0, r) }) {
                 return None;
             }
             if t_start + t_shift >= early.t
@@ -1235,7 +1272,11 @@ impl<'a> Tracer<'a> {
             // cell left the node is never visited again).
             if let Some(child) = unsafe { self.child_at(f.node, lin) } {
                 if sp + 1 == self.depth {
-                    if self.leaf::<ANY, L, W>(child as usize, s, &mut best, &mut mail, width) {
+                    // SAFETY: a filled child of the deepest inner level is a
+                    // leaf (the view's ranks are checked).
+                    if unsafe {
+                        self.leaf::<ANY, L, W>(child as usize, s, &mut best, &mut mail, width)
+                    } {
                         return best;
                     }
                     if let Some(b) = best {
@@ -1257,7 +1298,11 @@ impl<'a> Tracer<'a> {
                     if !use_ls
                         || (skip_start && t_in == t_start)
                         || (skip_end && t_exit >= t_end)
-                        || self.shaft_filled(w, sp + 1, child, &cb3, c_near, c_in, t_exit, axis)
+                        // SAFETY: a filled child above the deepest level is an
+                        // inner node.
+                        || unsafe {
+                            self.shaft_filled(w, sp + 1, child, &cb3, c_near, c_in, t_exit, axis)
+                        }
                     {
                         if sp + 1 >= stop_level && t_in >= stop_t {
                             return Some((t_in + t_shift, u32::MAX, 0.0, 0.0));

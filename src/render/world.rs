@@ -682,8 +682,12 @@ impl<'a> World<'a> {
     }
 
     /// Local mode's any-hit over the instances of `tlas` (item `j` is
-    /// instance `ids[j]`, or `j` itself without `ids`).
+    /// instance `ids[j]`, or `j` itself without `ids`). Always inlined: left
+    /// to the compiler, an unrelated change elsewhere put it out of line, and
+    /// a reusing frame of the dynamic dragons took 330.2 M instructions
+    /// against 326.9 M inlined (callgrind).
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn occluded_local(
         &self,
         tlas: &Tlas,

@@ -324,7 +324,8 @@ impl Tracer<'_> {
                         continue;
                     };
                     if level + 1 == self.depth {
-                        // SAFETY: as this function's.
+                        // SAFETY: as this function's; a filled child of the
+                        // deepest inner level is a leaf.
                         unsafe {
                             self.packet_leaf::<ANY>(pk, mail, child as usize, cell_lanes.bits())
                         };
@@ -355,7 +356,8 @@ impl Tracer<'_> {
     /// Tests a leaf's triangles against the rays of `lanes`.
     ///
     /// # Safety
-    /// The CPU must run AVX2 (as for `packet_v3`).
+    /// The CPU must run AVX2 (as for `packet_v3`), and `leaf` be below the
+    /// asset's leaf count.
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     #[inline(never)]
     unsafe fn packet_leaf<const ANY: bool>(
@@ -366,9 +368,11 @@ impl Tracer<'_> {
         lanes: u32,
     ) {
         let v = &self.view;
-        let list = self.leaf_list(leaf);
+        // SAFETY: the caller's `leaf`.
+        let list = unsafe { self.leaf_list(leaf) };
         if lanes.count_ones() <= FEW {
-            // SAFETY: as this function's.
+            // SAFETY: as this function's; a leaf's list holds references
+            // below the triangle count (checked).
             unsafe { self.few_lanes_leaf::<ANY>(pk, mail, list, lanes) };
             return;
         }
@@ -401,7 +405,7 @@ impl Tracer<'_> {
             if test == 0 {
                 continue;
             }
-            // SAFETY: `prim` is a leaf reference.
+            // SAFETY: `prim` is an entry of a leaf's list.
             let tri = unsafe { crate::format::triangle_unchecked(v.triangles(), prim) };
             // Relative to each ray's origin, as in the single-ray test.
             let rel = |i: usize, axis: usize, o: F8| z8.splat_as(tri[3 * i + axis]) - o;
@@ -463,7 +467,8 @@ impl Tracer<'_> {
     /// triangles at once: the single-ray tests, with the packet's mailbox.
     ///
     /// # Safety
-    /// The CPU must run AVX2 (as for `packet_v3`).
+    /// The CPU must run AVX2 (as for `packet_v3`), and every entry of `list`
+    /// be below the triangle count.
     #[target_feature(enable = "avx2,bmi1,bmi2,f16c,fma,lzcnt,movbe")]
     unsafe fn few_lanes_leaf<const ANY: bool>(
         &self,
@@ -483,9 +488,10 @@ impl Tracer<'_> {
             let mut best =
                 (pk.prim[j] != u32::MAX).then(|| (pk.t[j], pk.prim[j], pk.u[j], pk.v[j]));
             let mut mail = LaneMail { mail, bit: 1 << j };
-            with_axes!(s.pr, |axes| self.leaf_loop::<ANY, Eight>(
-                list, &s, &mut best, &mut mail, axes, eight
-            ));
+            // SAFETY: the caller's `list`.
+            with_axes!(s.pr, |axes| unsafe {
+                self.leaf_loop::<ANY, Eight>(list, &s, &mut best, &mut mail, axes, eight)
+            });
             if let Some((t, prim, u, v)) = best {
                 pk.t[j] = if ANY { f32::NEG_INFINITY } else { t };
                 pk.prim[j] = prim;
